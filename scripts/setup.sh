@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Idempotent set-up for a fresh Debian 12/13 machine: Mesa lavapipe Vulkan (>= 23) and .venv.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SUDO=""
+[ "$(id -u)" -eq 0 ] || SUDO="sudo"
+
+mesa_ok() {
+    local v
+    v=$(dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null || true)
+    [ -n "$v" ] && dpkg --compare-versions "$v" ge 23 && dpkg -s libvulkan1 >/dev/null 2>&1
+}
+
+install_vulkan() {
+    . /etc/os-release
+    local apt_args=()
+    if [ "${VERSION_CODENAME:-}" = "bookworm" ]; then
+        # Mesa 22.x lacks descriptorBindingPartiallyBound: take Mesa from the backports suite
+        # of the Debian mirror this machine already uses.
+        local uri
+        uri=$(awk '/^URIs:/ && $2 !~ /security/ {print $2; exit}' /etc/apt/sources.list.d/debian.sources 2>/dev/null || true)
+        [ -n "$uri" ] || uri=$(awk '/^deb / && $0 !~ /security/ {print $2; exit}' /etc/apt/sources.list 2>/dev/null || true)
+        if [ -z "$uri" ]; then
+            echo "setup: no Debian mirror found in /etc/apt/sources.list.d/debian.sources; add bookworm-backports by hand" >&2
+            exit 1
+        fi
+        printf 'Types: deb\nURIs: %s\nSuites: bookworm-backports\nComponents: main\nSigned-By: /usr/share/keyrings/debian-archive-keyring.gpg\n' \
+            "$uri" | $SUDO tee /etc/apt/sources.list.d/wbvs-backports.sources >/dev/null
+        apt_args=(-t bookworm-backports)
+    fi
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${apt_args[@]}" mesa-vulkan-drivers libvulkan1 >/dev/null
+}
+
+mesa_ok || install_vulkan
+mesa_ok || { echo "setup: mesa-vulkan-drivers >= 23 could not be installed" >&2; exit 1; }
+
+if [ ! -x .venv/bin/python ]; then
+    python3.11 -m venv .venv
+fi
+stamp=.venv/.wbvs-installed
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    .venv/bin/python -m pip install -q --upgrade pip
+    .venv/bin/python -m pip install -q -e ".[dev]"
+    # sapien depends on opencv-python; the project uses opencv-python-headless. Both ship
+    # the same cv2 module, so reinstall the headless one last to own the cv2 files.
+    .venv/bin/python -m pip install -q --force-reinstall --no-deps \
+        "opencv-python-headless==$(.venv/bin/python -m pip show opencv-python-headless | awk '/^Version/ {print $2}')"
+    touch "$stamp"
+fi
+echo "setup: ready (.venv, $(dpkg-query -W -f='mesa-vulkan-drivers ${Version}' mesa-vulkan-drivers))"

@@ -1,0 +1,1 @@
+"""Self-supervised wide-baseline visual servoing via 3D equivariance."""

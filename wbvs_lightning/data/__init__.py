@@ -1,0 +1,7 @@
+"""Image pairs: pair construction, view sources (online rendering, view bank), DataModule."""
+
+from .datamodule import EpochSampler, PairDataModule, PairDataset
+from .pairs import PairConfig, views_to_pair
+from .sources import OnlineSource, ViewBank
+
+__all__ = ["EpochSampler", "OnlineSource", "PairConfig", "PairDataModule", "PairDataset", "ViewBank", "views_to_pair"]

@@ -1,0 +1,208 @@
+"""Pair datasets and the LightningDataModule."""
+
+import os
+from pathlib import Path
+from typing import Literal
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from ..sim.assets import load_objects
+from ..sim.scene import RenderConfig
+from .pairs import PairConfig, views_to_pair
+from .sources import OnlineSource, ViewBank, check_writable
+
+SPLITS = {"train": 0, "val": 1, "test": 2}
+DEFAULT_OBJECTS = [
+    "002_master_chef_can",
+    "003_cracker_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "009_gelatin_box",
+    "035_power_drill",
+]
+
+
+class PairDataset(Dataset):
+    """Pairs ``(I_src, I_tar, p)``: item ``i`` is a pure function of ``(seed, i)``, so any index,
+    in any process, gives the same pair. Indices past ``len`` are valid (fresh pairs), which is
+    how ``EpochSampler`` gives each training epoch new pairs."""
+
+    def __init__(
+        self, source: OnlineSource | ViewBank, pair: PairConfig, seed: int, length: int
+    ) -> None:
+        self.source = source
+        self.pair = pair
+        self.seed = seed
+        self.length = length
+        objects = source.renderer.objects if isinstance(source, OnlineSource) else source.objects
+        self.num_objects = len(objects)
+        self.K = (
+            source.renderer.config if isinstance(source, OnlineSource) else source.render_config
+        ).K
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.seed, int(index)])
+        object_index = int(rng.integers(self.num_objects))
+        view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
+        return views_to_pair(view_src, view_tar, object_index, self.K, self.pair)
+
+
+class EpochSampler(Sampler[int]):
+    """Indices ``epoch * length + [0, length)`` (shuffled if asked), split across DDP ranks.
+
+    ``set_epoch`` is called by Lightning at each epoch; with ``fresh_each_epoch=False`` the
+    same indices repeat (validation and test)."""
+
+    def __init__(self, length: int, fresh_each_epoch: bool, shuffle: bool, seed: int) -> None:
+        self.length, self.fresh, self.shuffle, self.seed = length, fresh_each_epoch, shuffle, seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def _rank(self) -> tuple[int, int]:
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            return torch.distributed.get_rank(), torch.distributed.get_world_size()
+        return 0, 1
+
+    def __iter__(self):
+        offset = self.epoch * self.length if self.fresh else 0
+        order = np.arange(self.length)
+        if self.shuffle:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(self.length)
+        rank, world = self._rank()
+        return iter((offset + order[rank::world]).tolist())
+
+    def __len__(self) -> int:
+        rank, world = self._rank()
+        return len(range(rank, self.length, world))
+
+
+class PairDataModule(L.LightningDataModule):
+    """Image pairs of YCB objects rendered by SAPIEN.
+
+    Args:
+        objects: YCB object ids (sub-folders of the asset root).
+        asset_root: folder of the meshes; default ``$WBVS_YCB_ROOT`` or ``../shared/assets/ycb``.
+        mode: ``online`` renders fresh pairs in the DataLoader workers; ``bank`` renders
+            ``views_per_object`` views per object once into ``cache_dir`` and pairs them anew
+            every epoch (the paper's regime).
+        render: how views are rendered (image size, camera ranges, occluders, light).
+        pair: centering, background masking and the range of relative rotation.
+        train_pairs, val_pairs, test_pairs: pairs per epoch in each split.
+        views_per_object, eval_views_per_object: bank sizes for train and for val/test.
+        seed: train, val and test use disjoint streams derived from it.
+        num_workers: DataLoader worker processes, started with ``spawn`` (SAPIEN cannot survive
+            a fork after rendering).
+    """
+
+    def __init__(
+        self,
+        objects: list[str] = DEFAULT_OBJECTS,
+        asset_root: str | None = None,
+        mode: Literal["online", "bank"] = "online",
+        render: RenderConfig = RenderConfig(),
+        pair: PairConfig = PairConfig(),
+        train_pairs: int = 2048,
+        val_pairs: int = 256,
+        test_pairs: int = 256,
+        views_per_object: int = 1000,
+        eval_views_per_object: int = 100,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        seed: int = 0,
+        cache_dir: str = "runs/cache",
+    ) -> None:
+        super().__init__()
+        if mode not in ("online", "bank"):
+            raise ValueError(f"data.mode={mode!r} must be 'online' or 'bank'")
+        for key, value in [("train_pairs", train_pairs), ("val_pairs", val_pairs),
+                           ("test_pairs", test_pairs), ("batch_size", batch_size)]:
+            if value < 1:
+                raise ValueError(f"data.{key}={value!r} must be at least 1")
+        if num_workers < 0:
+            raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
+        self.save_hyperparameters()
+        self.assets = load_objects(list(objects), asset_root)
+        self.render = render
+        self.pair = pair
+        self.mode = mode
+        self.seed = seed
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.cache_dir = Path(cache_dir)
+        self.lengths = {"train": train_pairs, "val": val_pairs, "test": test_pairs}
+        if mode == "bank":
+            check_writable(self.cache_dir, "data.cache_dir")
+        self._datasets: dict[str, PairDataset] = {}
+
+    @property
+    def image_size(self) -> int:
+        return self.render.image_size
+
+    @property
+    def object_ids(self) -> list[str]:
+        return [asset.object_id for asset in self.assets]
+
+    def split_seed(self, split: str) -> int:
+        return int(np.random.default_rng([self.seed, SPLITS[split]]).integers(2**62))
+
+    def _source(self, split: str) -> OnlineSource | ViewBank:
+        if self.mode == "online":
+            return OnlineSource(self.assets, self.render)
+        count = self.hparams.views_per_object if split == "train" else self.hparams.eval_views_per_object
+        return ViewBank(self.assets, self.render, count, self.split_seed(split), self.cache_dir)
+
+    def prepare_data(self) -> None:
+        if self.mode == "bank":
+            for split in SPLITS:
+                self._source(split).build()
+
+    def dataset(self, split: str) -> PairDataset:
+        if split not in self._datasets:
+            source = self._source(split)
+            if isinstance(source, ViewBank):
+                source.build()
+            self._datasets[split] = PairDataset(
+                source, self.pair, self.split_seed(split), self.lengths[split]
+            )
+        return self._datasets[split]
+
+    def setup(self, stage: str | None = None) -> None:
+        wanted = {"fit": ["train", "val"], "validate": ["val"], "test": ["test"], "predict": ["test"]}
+        for split in wanted.get(stage, list(SPLITS)):
+            self.dataset(split)
+
+    def dataloader(self, split: str) -> DataLoader:
+        dataset = self.dataset(split)
+        train = split == "train"
+        sampler = EpochSampler(len(dataset), fresh_each_epoch=train, shuffle=train, seed=dataset.seed)
+        workers = self.num_workers
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            sampler=sampler,
+            num_workers=workers,
+            multiprocessing_context="spawn" if workers else None,
+            persistent_workers=False,
+            drop_last=train,
+            pin_memory=torch.cuda.is_available(),
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self.dataloader("train")
+
+    def val_dataloader(self) -> DataLoader:
+        return self.dataloader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self.dataloader("test")
+
+    def predict_dataloader(self) -> DataLoader:
+        return self.dataloader("test")

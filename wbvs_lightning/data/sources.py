@@ -1,0 +1,177 @@
+"""Where views come from: rendered on demand (``online``) or from a cached bank (``bank``)."""
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ..sim.assets import ObjectAsset
+from ..sim.scene import ObjectRenderer, RenderConfig, View
+from .pairs import PairConfig, camera_angles, pick_in_range
+
+BANK_FORMAT_VERSION = 1
+_COMPLETE = "complete.json"
+
+
+class OnlineSource:
+    """Renders fresh views for every pair. The renderer builds its SAPIEN scene lazily, in the
+    process that first renders (a DataLoader worker)."""
+
+    def __init__(self, objects: list[ObjectAsset], render: RenderConfig) -> None:
+        self.renderer = ObjectRenderer(objects, render)
+
+    def draw_pair(
+        self, object_index: int, config: PairConfig, rng: np.random.Generator, candidates: int = 256
+    ) -> tuple[View, View]:
+        """A source view and a target view whose camera rotation lies in the pair's range.
+
+        The target pose is chosen among ``candidates`` sampled poses before anything is rendered.
+        """
+        renderer = self.renderer
+        source = renderer.sample_view(object_index, rng)
+        for _ in range(20):
+            poses = renderer.sample_pose(object_index, rng, candidates)
+            pose = poses[pick_in_range(camera_angles(source.T_world_cam, poses), config, rng)]
+            target = renderer.render(object_index, pose, rng)
+            if renderer.accepts(target):
+                return source, target
+        return source, renderer.sample_view(object_index, rng)
+
+
+def bank_key(objects: list[ObjectAsset], render: RenderConfig, views_per_object: int, seed: int) -> str:
+    """Hash of everything that determines a bank's images."""
+    content = {
+        "version": BANK_FORMAT_VERSION,
+        "objects": [(o.object_id, o.digest) for o in objects],
+        "render": render.to_dict(),
+        "views_per_object": views_per_object,
+        "seed": seed,
+    }
+    return hashlib.sha1(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def check_writable(directory: Path, key: str) -> None:
+    """Fail early, naming ``key``, if ``directory`` cannot be created or written."""
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        probe = directory / f".write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise PermissionError(
+            f"{key}={str(directory)!r} is not writable ({error.strerror}); point {key} at a "
+            "writable folder"
+        ) from error
+
+
+class ViewBank:
+    """``views_per_object`` views of each object, rendered once into ``cache_dir`` and reused
+    while their key (render config, objects and their mesh contents, count, seed) matches.
+
+    A bank is written to a temporary folder and renamed into place with its ``complete.json``
+    last, so an interrupted build is never mistaken for a complete one.
+    """
+
+    def __init__(
+        self,
+        objects: list[ObjectAsset],
+        render: RenderConfig,
+        views_per_object: int,
+        seed: int,
+        cache_dir: str | os.PathLike,
+    ) -> None:
+        if views_per_object < 2:
+            raise ValueError(f"views_per_object={views_per_object!r} must be at least 2")
+        self.objects = objects
+        self.render_config = render
+        self.views_per_object = views_per_object
+        self.seed = seed
+        self.key = bank_key(objects, render, views_per_object, seed)
+        self.path = Path(cache_dir).expanduser() / f"bank-{self.key}"
+        self._arrays: list[dict[str, np.ndarray]] | None = None
+
+    @property
+    def is_complete(self) -> bool:
+        return (self.path / _COMPLETE).is_file()
+
+    def build(self, progress: bool = True) -> "ViewBank":
+        """Render the bank unless a complete one with the same key exists."""
+        if self.is_complete:
+            return self
+        check_writable(self.path.parent, "data.cache_dir")
+        for stale in self.path.parent.glob(f"{self.path.name}.partial-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        partial = self.path.parent / f"{self.path.name}.partial-{os.getpid()}"
+        partial.mkdir()
+        renderer = ObjectRenderer(self.objects, self.render_config)
+        rng = np.random.default_rng([self.seed, 0xBA7C])
+        try:
+            for object_index, asset in enumerate(self.objects):
+                views = [
+                    renderer.sample_view(object_index, rng)
+                    for _ in tqdm(
+                        range(self.views_per_object),
+                        desc=f"bank {asset.object_id}",
+                        disable=not progress,
+                        leave=False,
+                    )
+                ]
+                folder = partial / asset.object_id
+                folder.mkdir()
+                np.save(folder / "rgb.npy", np.stack([v.rgb for v in views]))
+                np.save(folder / "mask.npy", np.stack([v.mask for v in views]))
+                np.save(folder / "depth.npy", np.stack([v.depth for v in views]).astype(np.float16))
+                np.save(folder / "T_world_cam.npy", np.stack([v.T_world_cam for v in views]))
+            info = {"key": self.key, "objects": [o.object_id for o in self.objects],
+                    "views_per_object": self.views_per_object, "render": self.render_config.to_dict()}
+            (partial / _COMPLETE).write_text(json.dumps(info, indent=1))
+            if self.path.exists():  # another process finished the same bank first
+                shutil.rmtree(partial)
+            else:
+                partial.rename(self.path)
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise
+        return self
+
+    @property
+    def arrays(self) -> list[dict[str, np.ndarray]]:
+        """Per object, memory-mapped ``rgb``, ``mask``, ``depth`` and ``T_world_cam`` arrays."""
+        if self._arrays is None:
+            if not self.is_complete:
+                raise RuntimeError(f"view bank {self.path} is not built; call build() first")
+            self._arrays = [
+                {
+                    name: np.load(self.path / asset.object_id / f"{name}.npy", mmap_mode="r")
+                    for name in ("rgb", "mask", "depth", "T_world_cam")
+                }
+                for asset in self.objects
+            ]
+        return self._arrays
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_arrays": None}
+
+    def view(self, object_index: int, view_index: int) -> View:
+        arrays = self.arrays[object_index]
+        return View(
+            rgb=np.array(arrays["rgb"][view_index]),
+            mask=np.array(arrays["mask"][view_index]),
+            depth=np.array(arrays["depth"][view_index], dtype=np.float32),
+            T_world_cam=np.array(arrays["T_world_cam"][view_index]),
+        )
+
+    def draw_pair(
+        self, object_index: int, config: PairConfig, rng: np.random.Generator
+    ) -> tuple[View, View]:
+        """Two distinct bank views of the object with a camera rotation in the pair's range."""
+        poses = self.arrays[object_index]["T_world_cam"]
+        source = int(rng.integers(len(poses)))
+        angles = camera_angles(np.asarray(poses[source]), np.asarray(poses))
+        angles[source] = np.inf  # never pair a view with itself
+        target = pick_in_range(angles, config, rng)
+        return self.view(object_index, source), self.view(object_index, target)

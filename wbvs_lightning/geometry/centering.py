@@ -1,0 +1,127 @@
+"""Object centering: a virtual rotation and zoom of the camera that puts the object's centre on
+the principal point at a fixed image size (the paper's Sec. "Dimensional Reduction by Object
+Centering").
+
+The paper writes the warp as ``h = K^-1 S R K``; as a map of pixel coordinates (source pixel to
+centred pixel, both in the OpenCV camera convention of ``camera.py``) it is
+``H = K S R K^-1`` with ``S = diag(s, s, 1)`` and ``R = R_virtual_camera``, the rotation that takes
+the ray through the object's mask centroid onto the optical axis. ``S`` scales about the principal
+point, which approximates a change of depth ``dz = (1/s - 1) z`` under weak perspective.
+"""
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from .camera import pixels_to_rays
+from .poses import rotation_translation_to_transform
+from .rotations import axis_angle_to_matrix
+
+
+def rays_to_centering_rotation(rays: Tensor) -> Tensor:
+    """``(B, 3, 3)`` minimal rotations ``R`` with ``R @ ray = [0, 0, 1]`` for unit ``(B, 3)`` rays.
+
+    The roll about the new optical axis is free in the paper; the shortest arc fixes it.
+    """
+    optical_axis = torch.zeros_like(rays)
+    optical_axis[..., 2] = 1
+    axis = torch.linalg.cross(rays, optical_axis)
+    sin = axis.norm(dim=-1, keepdim=True)
+    cos = (rays * optical_axis).sum(-1, keepdim=True)
+    angle = torch.atan2(sin, cos)
+    return axis_angle_to_matrix(axis / sin.clamp_min(1e-12) * angle)
+
+
+def centering_to_homography(K: Tensor, rotation: Tensor, scale: Tensor) -> Tensor:
+    """Pixel homography ``H = K diag(s, s, 1) R K^-1``, ``(B, 3, 3)``, source to centred image."""
+    S = torch.diag_embed(torch.stack([scale, scale, torch.ones_like(scale)], -1))
+    return K @ S @ rotation @ torch.linalg.inv(K)
+
+
+def homography_apply(H: Tensor, pixels: Tensor) -> Tensor:
+    """Map ``(B, N, 2)`` pixels through ``(B, 3, 3)`` homographies."""
+    homogeneous = torch.cat([pixels, torch.ones_like(pixels[..., :1])], -1) @ H.transpose(-1, -2)
+    return homogeneous[..., :2] / homogeneous[..., 2:3]
+
+
+def _pixel_centres(height: int, width: int, device: torch.device) -> Tensor:
+    v, u = torch.meshgrid(
+        torch.arange(height, device=device), torch.arange(width, device=device), indexing="ij"
+    )
+    return torch.stack([u, v], -1).reshape(-1, 2).float() + 0.5
+
+
+@dataclass
+class Centering:
+    """Result of ``masks_to_centering``: all tensors are batched over the first dimension."""
+
+    rotation: Tensor  # (B, 3, 3) R_virtual_camera
+    scale: Tensor  # (B,) zoom s
+    homography: Tensor  # (B, 3, 3) source pixel -> centred pixel
+    centroid: Tensor  # (B, 2) mask centroid in the source image, pixels
+    size: Tensor  # (B,) sqrt of the mask area in the source image, pixels
+
+
+def masks_to_centering(
+    masks: Tensor, K: Tensor, target_size: float, iterations: int = 3
+) -> Centering:
+    """Centre the objects of ``(B, H, W)`` bool masks: no 3D information is used.
+
+    ``R`` starts from the ray through the mask centroid; because a rotation moves a region's
+    centroid differently from its points, ``R`` is then refined ``iterations`` times on the
+    area-weighted centroid of the warped mask. ``s`` makes the warped mask's ``sqrt(area)``
+    equal to ``target_size`` pixels. ``K`` is ``(3, 3)`` or ``(B, 3, 3)``.
+    """
+    batch, height, width = masks.shape
+    if target_size <= 0:
+        raise ValueError(f"target_size={target_size!r} px must be positive")
+    weights = masks.reshape(batch, -1).float()
+    counts = weights.sum(-1)
+    if bool((counts == 0).any()):
+        empty = torch.nonzero(counts == 0).flatten().tolist()
+        raise ValueError(f"cannot centre empty masks (batch items {empty}): the object is not seen")
+    K = K.expand(batch, 3, 3).to(masks.device, torch.float32)
+    pixels = _pixel_centres(height, width, masks.device).expand(batch, -1, -1)
+    centroid = (weights[..., None] * pixels).sum(1) / counts[:, None]
+    rotation = rays_to_centering_rotation(pixels_to_rays(K, centroid[:, None])[:, 0])
+    ones = torch.ones(batch, device=masks.device)
+    for _ in range(iterations + 1):
+        H = centering_to_homography(K, rotation, ones)
+        homogeneous = torch.cat([pixels, torch.ones_like(pixels[..., :1])], -1) @ H.transpose(1, 2)
+        # local area change of a homography: det(H) / w^3
+        area_factor = (torch.linalg.det(H)[:, None] / homogeneous[..., 2] ** 3).abs()
+        area_weights = weights * area_factor
+        warped = homogeneous[..., :2] / homogeneous[..., 2:3]
+        warped_centroid = (area_weights[..., None] * warped).sum(1) / area_weights.sum(1, True)
+        correction = rays_to_centering_rotation(pixels_to_rays(K, warped_centroid[:, None])[:, 0])
+        rotation = correction @ rotation
+    scale = target_size / area_weights.sum(1).sqrt()
+    return Centering(
+        rotation=rotation,
+        scale=scale,
+        homography=centering_to_homography(K, rotation, scale),
+        centroid=centroid,
+        size=counts.sqrt(),
+    )
+
+
+def warp_images(images: Tensor, homography: Tensor, mode: str = "bilinear") -> Tensor:
+    """Warp ``(B, C, H, W)`` images by pixel homographies ``(B, 3, 3)`` (source to output).
+
+    Each output pixel samples the source at ``H^-1`` of its centre; outside the source is 0.
+    Use ``mode="nearest"`` for masks.
+    """
+    batch, _, height, width = images.shape
+    centres = _pixel_centres(height, width, images.device).expand(batch, -1, -1)
+    source = homography_apply(torch.linalg.inv(homography).to(images.device), centres)
+    size = torch.tensor([width, height], device=images.device, dtype=source.dtype)
+    grid = (2 * source / size - 1).reshape(batch, height, width, 2)
+    return F.grid_sample(images, grid.to(images.dtype), mode=mode, align_corners=False)
+
+
+def centred_camera_pose(transform_world_cam: Tensor, rotation: Tensor) -> Tensor:
+    """Pose ``T_world_virtual`` ``(B, 4, 4)`` of the virtual centred camera (same centre)."""
+    zero = torch.zeros(rotation.shape[:-2] + (3,), dtype=rotation.dtype, device=rotation.device)
+    return transform_world_cam @ rotation_translation_to_transform(rotation.transpose(-1, -2), zero)

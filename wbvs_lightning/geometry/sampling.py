@@ -1,0 +1,57 @@
+"""Sampling of camera viewpoints on the upper hemisphere (world z-up)."""
+
+import math
+
+import torch
+from torch import Tensor
+
+from .camera import look_at_to_pose
+
+
+def sample_hemisphere(
+    n: int, generator: torch.Generator | None = None, min_elevation: float = 0.0
+) -> Tensor:
+    """``(n, 3)`` unit vectors area-uniform on the upper hemisphere above ``min_elevation`` rad.
+
+    Area-uniform on a sphere means ``z = cos(polar angle)`` is uniform (Archimedes), so ``z`` is
+    drawn uniformly in ``[sin(min_elevation), 1]`` and the azimuth uniformly in ``[-pi, pi)``.
+    """
+    if not 0.0 <= min_elevation < 0.5 * math.pi:
+        raise ValueError(f"min_elevation={min_elevation!r} rad must lie in [0, pi/2)")
+    u = torch.rand(n, 2, generator=generator, dtype=torch.float64)
+    z_min = math.sin(min_elevation)
+    z = z_min + (1 - z_min) * u[:, 0]
+    azimuth = (2 * u[:, 1] - 1) * math.pi
+    radial = (1 - z * z).clamp_min(0).sqrt()
+    return torch.stack([radial * azimuth.cos(), radial * azimuth.sin(), z], -1).float()
+
+
+def sample_roll(n: int, generator: torch.Generator | None = None) -> Tensor:
+    """``(n,)`` roll angles uniform in ``[-pi, pi]``."""
+    return (2 * torch.rand(n, generator=generator) - 1) * math.pi
+
+
+def sample_camera_poses(
+    n: int,
+    center: Tensor,
+    radius_range: tuple[float, float],
+    lookat_jitter: float = 0.0,
+    min_elevation: float = 0.0,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """``(n, 4, 4)`` OpenCV camera poses ``T_world_cam`` around a ``(3,)`` world ``center``.
+
+    Positions are area-uniform on the upper hemisphere at a radius uniform in ``radius_range``;
+    each camera looks at ``center`` plus a jitter uniform in a ball of radius ``lookat_jitter``
+    (so raw views are not centred), with roll uniform in ``[-pi, pi]``.
+    """
+    low, high = radius_range
+    if not 0 < low <= high:
+        raise ValueError(f"radius_range={radius_range!r} must satisfy 0 < min <= max (metres)")
+    directions = sample_hemisphere(n, generator, min_elevation)
+    radii = low + (high - low) * torch.rand(n, 1, generator=generator)
+    jitter_direction = torch.randn(n, 3, generator=generator)
+    jitter_direction = jitter_direction / jitter_direction.norm(dim=-1, keepdim=True)
+    jitter_radius = lookat_jitter * torch.rand(n, 1, generator=generator) ** (1 / 3)
+    target = center + jitter_direction * jitter_radius
+    return look_at_to_pose(center + directions * radii, target, sample_roll(n, generator))

@@ -1,0 +1,1 @@
+"""Simulation: assets, SAPIEN rendering (and, with the servo issue, the Panda robot)."""

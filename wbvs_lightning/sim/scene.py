@@ -1,0 +1,291 @@
+"""SAPIEN rendering of one YCB object seen from a camera, with random light, background and
+occluders. The only module (with ``robot.py``) that imports SAPIEN; it converts between SAPIEN's
+camera frame and the package's OpenCV frame in ``opencv_to_sapien_pose`` and nowhere else.
+"""
+
+import math
+import os
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+
+from ..geometry import intrinsics_from_fov, sample_camera_poses, sample_hemisphere
+from .assets import ObjectAsset
+
+# Columns: SAPIEN's camera axes (x forward, y left, z up) written in the OpenCV camera frame.
+ROTATION_CV_SAPIEN = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+_PARKED = [100.0, 100.0, -100.0]  # where unused objects and occluders wait, out of every view
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How views are rendered. Everything here changes the images, so it keys the view bank."""
+
+    image_size: int = 64
+    fov_deg: float = 45.0
+    radius_range: tuple[float, float] = (0.4, 0.6)
+    lookat_jitter: float = 0.04
+    min_elevation_deg: float = 10.0
+    max_occluders: int = 2
+    occluder_probability: float = 0.5
+    randomize_lighting: bool = True
+    background: Literal["random", "black"] = "random"
+    min_mask_fraction: float = 0.01
+    allow_truncation: bool = False
+
+    def __post_init__(self) -> None:
+        low, high = self.radius_range
+        checks = {
+            "image_size": self.image_size >= 16,
+            "fov_deg": 1.0 <= self.fov_deg <= 150.0,
+            "radius_range": 0.05 <= low <= high <= 10.0,
+            "lookat_jitter": self.lookat_jitter >= 0,
+            "min_elevation_deg": 0.0 <= self.min_elevation_deg < 90.0,
+            "max_occluders": 0 <= self.max_occluders <= len(_OCCLUDER_SHAPES),
+            "occluder_probability": 0.0 <= self.occluder_probability <= 1.0,
+            "background": self.background in ("random", "black"),
+            "min_mask_fraction": 0.0 < self.min_mask_fraction < 1.0,
+        }
+        hints = {
+            "image_size": "at least 16 px",
+            "fov_deg": "degrees in [1, 150]",
+            "radius_range": "metres with 0.05 <= min <= max <= 10",
+            "max_occluders": f"0..{len(_OCCLUDER_SHAPES)}",
+            "background": "'random' or 'black'",
+        }
+        for key, ok in checks.items():
+            if not ok:
+                value = getattr(self, key)
+                raise ValueError(f"render.{key}={value!r} is invalid: {hints.get(key, 'see RenderConfig')}")
+
+    @property
+    def K(self) -> torch.Tensor:
+        """``(3, 3)`` OpenCV intrinsics of the square render."""
+        return intrinsics_from_fov(math.radians(self.fov_deg), self.image_size, self.image_size)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class View:
+    """One render. ``rgb`` uint8 ``(H, W, 3)``, ``mask`` bool ``(H, W)`` (visible object pixels),
+    ``depth`` float32 ``(H, W)`` metres along the optical axis (0 on background),
+    ``T_world_cam`` float32 ``(4, 4)`` OpenCV camera pose in the object's frame."""
+
+    rgb: np.ndarray
+    mask: np.ndarray
+    depth: np.ndarray
+    T_world_cam: np.ndarray
+
+
+# (kind, size): box half extents, sphere radius, capsule (radius, half length), metres
+_OCCLUDER_SHAPES = [
+    ("box", (0.015, 0.015, 0.015)),
+    ("box", (0.03, 0.01, 0.02)),
+    ("box", (0.04, 0.008, 0.008)),
+    ("sphere", 0.02),
+    ("sphere", 0.03),
+    ("capsule", (0.01, 0.035)),
+]
+
+
+def opencv_to_sapien_pose(T_world_cam: np.ndarray):
+    """SAPIEN ``Pose`` of a camera entity whose OpenCV pose is the ``(4, 4)`` ``T_world_cam``."""
+    import sapien
+
+    matrix = np.eye(4)
+    matrix[:3, :3] = np.asarray(T_world_cam, dtype=np.float64)[:3, :3] @ ROTATION_CV_SAPIEN
+    matrix[:3, 3] = np.asarray(T_world_cam, dtype=np.float64)[:3, 3]
+    return sapien.Pose(matrix)
+
+
+def ensure_render_environment() -> None:
+    """SAPIEN's Vulkan needs an ``XDG_RUNTIME_DIR``; provide a private one when it is unset."""
+    if not os.environ.get("XDG_RUNTIME_DIR"):
+        path = f"/tmp/xdg-runtime-{os.getuid()}"
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        os.environ["XDG_RUNTIME_DIR"] = path
+
+
+class ObjectRenderer:
+    """Renders views of one object at a time out of a fixed set. The SAPIEN scene is created on
+    first use, so an instance can be made in a parent process and used in DataLoader workers."""
+
+    def __init__(self, objects: list[ObjectAsset], config: RenderConfig) -> None:
+        self.objects = objects
+        self.config = config
+        self._scene = None
+
+    def __getstate__(self) -> dict:
+        return {"objects": self.objects, "config": self.config, "_scene": None}
+
+    # -- scene construction ------------------------------------------------------------------
+    def _build(self) -> None:
+        ensure_render_environment()
+        import sapien
+
+        try:
+            scene = sapien.Scene()
+        except RuntimeError as error:
+            raise RuntimeError(
+                f"SAPIEN found no Vulkan device ({error}). Install Mesa's lavapipe >= 23 "
+                "(run scripts/setup.sh) or a GPU Vulkan driver."
+            ) from error
+        size = self.config.image_size
+        self._camera = scene.add_camera(
+            "camera", size, size, math.radians(self.config.fov_deg), 0.01, 10.0
+        )
+        self._light = scene.add_directional_light([0.3, 0.3, -1.0], [0.8, 0.8, 0.8])
+        scene.set_ambient_light([0.35, 0.35, 0.35])
+        self._object_entities = []
+        for asset in self.objects:
+            builder = scene.create_actor_builder()
+            builder.add_visual_from_file(str(asset.mesh_path))
+            entity = builder.build_kinematic(name=asset.object_id)
+            entity.set_pose(sapien.Pose(_PARKED))
+            self._object_entities.append(entity)
+        self._occluders = []
+        for index, (kind, size_m) in enumerate(_OCCLUDER_SHAPES):
+            builder = scene.create_actor_builder()
+            material = sapien.render.RenderMaterial(base_color=[0.5, 0.5, 0.5, 1.0])
+            if kind == "box":
+                builder.add_box_visual(half_size=size_m, material=material)
+            elif kind == "sphere":
+                builder.add_sphere_visual(radius=size_m, material=material)
+            else:
+                builder.add_capsule_visual(radius=size_m[0], half_length=size_m[1], material=material)
+            entity = builder.build_kinematic(name=f"occluder_{index}")
+            entity.set_pose(sapien.Pose(_PARKED))
+            body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+            self._occluders.append((entity, body.render_shapes[0].material))
+        self._scene = scene
+        self._active = None
+
+    @property
+    def scene(self):
+        if self._scene is None:
+            self._build()
+        return self._scene
+
+    # -- rendering ---------------------------------------------------------------------------
+    def render(self, object_index: int, T_world_cam: np.ndarray, rng: np.random.Generator) -> View:
+        """Render ``object_index`` from the OpenCV pose ``T_world_cam`` (object frame = world);
+        light, background and occluders are drawn from ``rng``."""
+        import sapien
+
+        scene = self.scene
+        if self._active != object_index:
+            if self._active is not None:
+                self._object_entities[self._active].set_pose(sapien.Pose(_PARKED))
+            self._object_entities[object_index].set_pose(sapien.Pose())
+            self._active = object_index
+        self._randomize_light(rng)
+        self._place_occluders(object_index, T_world_cam, rng)
+        self._camera.entity.set_pose(opencv_to_sapien_pose(T_world_cam))
+        scene.update_render()
+        self._camera.take_picture()
+        rgba = self._camera.get_picture("Color")
+        segmentation = self._camera.get_picture("Segmentation")[..., 1]
+        position = self._camera.get_picture("Position")
+        entity_id = self._object_entities[object_index].per_scene_id
+        mask = segmentation == entity_id
+        background = segmentation == 0
+        rgb = np.clip(rgba[..., :3] * 255 + 0.5, 0, 255).astype(np.uint8)
+        rgb[background] = self._background(rng)[background]
+        depth = np.where(background, 0.0, -position[..., 2]).astype(np.float32)
+        return View(rgb, mask, depth, np.asarray(T_world_cam, dtype=np.float32))
+
+    def sample_view(self, object_index: int, rng: np.random.Generator, max_tries: int = 50) -> View:
+        """Render a random view that shows enough of the object (and, unless truncation is
+        allowed, none of it cut by the border); resamples the pose otherwise."""
+        for _ in range(max_tries):
+            pose = self.sample_pose(object_index, rng)
+            view = self.render(object_index, pose, rng)
+            if self.accepts(view):
+                return view
+        raise RuntimeError(
+            f"no acceptable view of {self.objects[object_index].object_id} in {max_tries} tries: "
+            "raise render.radius_range, lower render.min_mask_fraction or allow truncation"
+        )
+
+    def sample_pose(self, object_index: int, rng: np.random.Generator, n: int = 1) -> np.ndarray:
+        """``(4, 4)`` (or ``(n, 4, 4)``) camera poses from the configured hemisphere."""
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        config = self.config
+        poses = sample_camera_poses(
+            n,
+            torch.from_numpy(self.objects[object_index].center),
+            config.radius_range,
+            config.lookat_jitter,
+            math.radians(config.min_elevation_deg),
+            generator,
+        ).numpy()
+        return poses[0] if n == 1 else poses
+
+    def accepts(self, view: View) -> bool:
+        mask = view.mask
+        if mask.mean() < self.config.min_mask_fraction:
+            return False
+        if self.config.allow_truncation:
+            return True
+        return not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+    def _randomize_light(self, rng: np.random.Generator) -> None:
+        if not self.config.randomize_lighting:
+            return
+        import sapien
+
+        ambient = rng.uniform(0.15, 0.45) * rng.uniform(0.85, 1.15, size=3)
+        self._scene.set_ambient_light(ambient.tolist())
+        direction = -sample_hemisphere(1, torch.Generator().manual_seed(int(rng.integers(2**62))))[0]
+        color = rng.uniform(0.4, 1.1) * rng.uniform(0.85, 1.15, size=3)
+        self._light.set_color(color.tolist())
+        # a directional light shines along its entity's +x axis
+        forward = direction.numpy().astype(np.float64)
+        left = np.cross([0.0, 0.0, 1.0], forward)
+        left = left / max(np.linalg.norm(left), 1e-9)
+        up = np.cross(forward, left)
+        matrix = np.eye(4)
+        matrix[:3, :3] = np.stack([forward, left, up], -1)
+        self._light.entity.set_pose(sapien.Pose(matrix))
+
+    def _place_occluders(self, object_index: int, T_world_cam: np.ndarray, rng: np.random.Generator) -> None:
+        import sapien
+
+        config = self.config
+        count = 0
+        if config.max_occluders and rng.random() < config.occluder_probability:
+            count = int(rng.integers(1, config.max_occluders + 1))
+        chosen = set(rng.choice(len(self._occluders), size=count, replace=False).tolist())
+        asset = self.objects[object_index]
+        eye = T_world_cam[:3, 3].astype(np.float64)
+        right, down = T_world_cam[:3, 0].astype(np.float64), T_world_cam[:3, 1].astype(np.float64)
+        for index, (entity, material) in enumerate(self._occluders):
+            if index not in chosen:
+                entity.set_pose(sapien.Pose(_PARKED))
+                continue
+            # on the line of sight, shifted sideways so that it covers part of the object
+            along = rng.uniform(0.5, 0.8)
+            angle = rng.uniform(-math.pi, math.pi)
+            offset = rng.uniform(0.4, 1.0) * asset.radius * along
+            point = eye + along * (asset.center - eye)
+            point = point + offset * (math.cos(angle) * right + math.sin(angle) * down)
+            quaternion = rng.normal(size=4)
+            quaternion /= np.linalg.norm(quaternion)
+            entity.set_pose(sapien.Pose(point.tolist(), quaternion.tolist()))
+            material.set_base_color([*rng.uniform(0.05, 0.95, size=3).tolist(), 1.0])
+
+    def _background(self, rng: np.random.Generator) -> np.ndarray:
+        size = self.config.image_size
+        if self.config.background == "black":
+            return np.zeros((size, size, 3), dtype=np.uint8)
+        corner_colors = rng.uniform(0, 255, size=(2, 2, 3))
+        ramp = np.linspace(0.0, 1.0, size)
+        top = corner_colors[0, 0] + ramp[:, None] * (corner_colors[0, 1] - corner_colors[0, 0])
+        bottom = corner_colors[1, 0] + ramp[:, None] * (corner_colors[1, 1] - corner_colors[1, 0])
+        image = top[None] + ramp[:, None, None] * (bottom - top)[None]
+        image = image + rng.normal(0, 6, size=image.shape)
+        return np.clip(image, 0, 255).astype(np.uint8)
