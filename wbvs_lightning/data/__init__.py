@@ -4,4 +4,12 @@ from .datamodule import EpochSampler, PairDataModule, PairDataset
 from .pairs import PairConfig, views_to_pair
 from .sources import OnlineSource, ViewBank
 
-__all__ = ["EpochSampler", "OnlineSource", "PairConfig", "PairDataModule", "PairDataset", "ViewBank", "views_to_pair"]
+__all__ = [
+    "EpochSampler",
+    "OnlineSource",
+    "PairConfig",
+    "PairDataModule",
+    "PairDataset",
+    "ViewBank",
+    "views_to_pair",
+]

@@ -1,6 +1,5 @@
 """Pair datasets and the LightningDataModule."""
 
-import os
 from pathlib import Path
 from typing import Literal
 
@@ -122,8 +121,12 @@ class PairDataModule(L.LightningDataModule):
         super().__init__()
         if mode not in ("online", "bank"):
             raise ValueError(f"data.mode={mode!r} must be 'online' or 'bank'")
-        for key, value in [("train_pairs", train_pairs), ("val_pairs", val_pairs),
-                           ("test_pairs", test_pairs), ("batch_size", batch_size)]:
+        for key, value in [
+            ("train_pairs", train_pairs),
+            ("val_pairs", val_pairs),
+            ("test_pairs", test_pairs),
+            ("batch_size", batch_size),
+        ]:
             if value < 1:
                 raise ValueError(f"data.{key}={value!r} must be at least 1")
         if num_workers < 0:
@@ -156,7 +159,11 @@ class PairDataModule(L.LightningDataModule):
     def _source(self, split: str) -> OnlineSource | ViewBank:
         if self.mode == "online":
             return OnlineSource(self.assets, self.render)
-        count = self.hparams.views_per_object if split == "train" else self.hparams.eval_views_per_object
+        count = (
+            self.hparams.views_per_object
+            if split == "train"
+            else self.hparams.eval_views_per_object
+        )
         return ViewBank(self.assets, self.render, count, self.split_seed(split), self.cache_dir)
 
     def prepare_data(self) -> None:
@@ -175,14 +182,21 @@ class PairDataModule(L.LightningDataModule):
         return self._datasets[split]
 
     def setup(self, stage: str | None = None) -> None:
-        wanted = {"fit": ["train", "val"], "validate": ["val"], "test": ["test"], "predict": ["test"]}
+        wanted = {
+            "fit": ["train", "val"],
+            "validate": ["val"],
+            "test": ["test"],
+            "predict": ["test"],
+        }
         for split in wanted.get(stage, list(SPLITS)):
             self.dataset(split)
 
     def dataloader(self, split: str) -> DataLoader:
         dataset = self.dataset(split)
         train = split == "train"
-        sampler = EpochSampler(len(dataset), fresh_each_epoch=train, shuffle=train, seed=dataset.seed)
+        sampler = EpochSampler(
+            len(dataset), fresh_each_epoch=train, shuffle=train, seed=dataset.seed
+        )
         workers = self.num_workers
         return DataLoader(
             dataset,

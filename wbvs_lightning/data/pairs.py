@@ -52,8 +52,8 @@ class PairConfig:
 
 def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np.ndarray:
     """Relative rotation angles (rad) between one ``(4, 4)`` pose and ``(N, 4, 4)`` poses."""
-    src = torch.as_tensor(T_world_src[:3, :3], dtype=torch.float32)
-    candidates = torch.as_tensor(T_world_candidates[:, :3, :3], dtype=torch.float32)
+    src = torch.tensor(np.array(T_world_src[:3, :3]), dtype=torch.float32)
+    candidates = torch.tensor(np.array(T_world_candidates[:, :3, :3]), dtype=torch.float32)
     return geodesic_angle(src.expand_as(candidates), candidates).numpy()
 
 
@@ -77,7 +77,9 @@ def views_to_pair(
     if config.centering:
         centering = masks_to_centering(masks, K, config.object_size * masks.shape[-1])
         images = warp_images(images, centering.homography)
-        masks = warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
+        masks = (
+            warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
+        )
         T_world_view = centred_camera_pose(T_world_cam, centering.rotation)
         scale = centering.scale
     else:

@@ -42,7 +42,9 @@ class OnlineSource:
         return source, renderer.sample_view(object_index, rng)
 
 
-def bank_key(objects: list[ObjectAsset], render: RenderConfig, views_per_object: int, seed: int) -> str:
+def bank_key(
+    objects: list[ObjectAsset], render: RenderConfig, views_per_object: int, seed: int
+) -> str:
     """Hash of everything that determines a bank's images."""
     content = {
         "version": BANK_FORMAT_VERSION,
@@ -126,8 +128,12 @@ class ViewBank:
                 np.save(folder / "mask.npy", np.stack([v.mask for v in views]))
                 np.save(folder / "depth.npy", np.stack([v.depth for v in views]).astype(np.float16))
                 np.save(folder / "T_world_cam.npy", np.stack([v.T_world_cam for v in views]))
-            info = {"key": self.key, "objects": [o.object_id for o in self.objects],
-                    "views_per_object": self.views_per_object, "render": self.render_config.to_dict()}
+            info = {
+                "key": self.key,
+                "objects": [o.object_id for o in self.objects],
+                "views_per_object": self.views_per_object,
+                "render": self.render_config.to_dict(),
+            }
             (partial / _COMPLETE).write_text(json.dumps(info, indent=1))
             if self.path.exists():  # another process finished the same bank first
                 shutil.rmtree(partial)

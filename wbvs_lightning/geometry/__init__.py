@@ -39,4 +39,36 @@ from .rotations import (
 )
 from .sampling import sample_camera_poses, sample_hemisphere, sample_roll
 
-__all__ = [name for name in dir() if not name.startswith("_")]
+__all__ = [
+    "Centering",
+    "axis_angle_to_matrix",
+    "camera_points_to_pixels",
+    "centering_to_homography",
+    "centred_camera_pose",
+    "geodesic_angle",
+    "homography_apply",
+    "intrinsics_from_fov",
+    "look_at_to_pose",
+    "masks_to_centering",
+    "matrix_to_axis_angle",
+    "matrix_to_quaternion",
+    "pixels_to_rays",
+    "pose7_to_transform",
+    "poses_to_relative",
+    "quaternion_angle",
+    "quaternion_canonical",
+    "quaternion_to_matrix",
+    "random_rotation",
+    "rays_to_centering_rotation",
+    "rotation_about_z",
+    "rotation_angle",
+    "rotation_translation_to_transform",
+    "sample_camera_poses",
+    "sample_hemisphere",
+    "sample_roll",
+    "transform_compose",
+    "transform_invert",
+    "transform_points",
+    "transform_to_pose7",
+    "warp_images",
+]

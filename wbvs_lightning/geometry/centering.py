@@ -87,12 +87,14 @@ def masks_to_centering(
     centroid = (weights[..., None] * pixels).sum(1) / counts[:, None]
     rotation = rays_to_centering_rotation(pixels_to_rays(K, centroid[:, None])[:, 0])
     ones = torch.ones(batch, device=masks.device)
-    for _ in range(iterations + 1):
+    for step in range(iterations + 1):
         H = centering_to_homography(K, rotation, ones)
         homogeneous = torch.cat([pixels, torch.ones_like(pixels[..., :1])], -1) @ H.transpose(1, 2)
         # local area change of a homography: det(H) / w^3
         area_factor = (torch.linalg.det(H)[:, None] / homogeneous[..., 2] ** 3).abs()
         area_weights = weights * area_factor
+        if step == iterations:
+            break
         warped = homogeneous[..., :2] / homogeneous[..., 2:3]
         warped_centroid = (area_weights[..., None] * warped).sum(1) / area_weights.sum(1, True)
         correction = rays_to_centering_rotation(pixels_to_rays(K, warped_centroid[:, None])[:, 0])

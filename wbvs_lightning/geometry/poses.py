@@ -21,7 +21,7 @@ def rotation_translation_to_transform(rotation: Tensor, translation: Tensor) -> 
 
 
 def transform_invert(transform: Tensor) -> Tensor:
-    """Inverse ``T_b_a`` of ``(..., 4, 4)`` rigid transforms ``T_a_b`` (no general matrix inverse)."""
+    """Inverse ``T_b_a`` of ``(..., 4, 4)`` rigid transforms ``T_a_b``, without a matrix inverse."""
     rotation_t = transform[..., :3, :3].transpose(-1, -2)
     translation = -(rotation_t @ transform[..., :3, 3:]).squeeze(-1)
     return rotation_translation_to_transform(rotation_t, translation)
@@ -46,7 +46,7 @@ def transform_to_pose7(transform: Tensor) -> Tensor:
 
 
 def pose7_to_transform(pose7: Tensor) -> Tensor:
-    """``(..., 7)`` vectors ``[t, q(w, x, y, z)]`` (quaternion normalised here) to ``(..., 4, 4)``."""
+    """``(..., 7)`` vectors ``[t, q(w, x, y, z)]`` to ``(..., 4, 4)``; ``q`` is normalised here."""
     return rotation_translation_to_transform(quaternion_to_matrix(pose7[..., 3:]), pose7[..., :3])
 
 

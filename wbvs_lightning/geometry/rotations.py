@@ -1,7 +1,8 @@
 """Rotations as batched torch tensors.
 
 Conventions: quaternions are ``(..., 4)`` in ``(w, x, y, z)`` order, unit norm, canonical sign
-``w >= 0``; rotation matrices are ``(..., 3, 3)`` and act on column vectors; angles in radians.
+``w >= 0`` (for ``w = 0``, the first non-zero of ``x, y, z`` is positive); rotation matrices are
+``(..., 3, 3)`` and act on column vectors; angles in radians.
 """
 
 import torch
@@ -9,9 +10,13 @@ from torch import Tensor
 
 
 def quaternion_canonical(q: Tensor) -> Tensor:
-    """Normalise ``(..., 4)`` quaternions and flip their sign so that ``w >= 0``."""
+    """Normalise ``(..., 4)`` quaternions and pick the sign of ``q`` or ``-q`` whose first
+    non-zero component (in ``w, x, y, z`` order) is positive."""
     q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    return torch.where(q[..., :1] < 0, -q, q)
+    leading = (q.abs() > 1e-7).int().argmax(dim=-1, keepdim=True)
+    q = torch.where(torch.gather(q, -1, leading) < 0, -q, q)
+    # a |w| below the threshold may still carry a stray minus sign; w >= 0 must hold exactly
+    return torch.cat([q[..., :1].abs(), q[..., 1:]], dim=-1)
 
 
 def quaternion_to_matrix(q: Tensor) -> Tensor:
@@ -38,8 +43,16 @@ def matrix_to_quaternion(rotation: Tensor) -> Tensor:
         [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
     )
     roots = squares.clamp_min(1e-12).sqrt()  # 2 * |component|
-    d21, d02, d10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
-    s01, s02, s12 = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
+    d21, d02, d10 = (
+        m[..., 2, 1] - m[..., 1, 2],
+        m[..., 0, 2] - m[..., 2, 0],
+        m[..., 1, 0] - m[..., 0, 1],
+    )
+    s01, s02, s12 = (
+        m[..., 0, 1] + m[..., 1, 0],
+        m[..., 0, 2] + m[..., 2, 0],
+        m[..., 1, 2] + m[..., 2, 1],
+    )
     candidates = torch.stack(
         [
             torch.stack([roots[..., 0] ** 2, d21, d02, d10], -1) / (2 * roots[..., 0:1]),

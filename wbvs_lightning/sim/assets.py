@@ -18,8 +18,8 @@ class AssetError(RuntimeError):
 
 
 def resolve_asset_root(asset_root: str | os.PathLike | None = None) -> Path:
-    """The YCB folder: ``asset_root`` if given, else ``$WBVS_YCB_ROOT``, else ``../shared/assets/ycb``
-    beside the repository (or beside the working directory)."""
+    """The YCB folder: ``asset_root`` if given, else ``$WBVS_YCB_ROOT``, else
+    ``../shared/assets/ycb`` beside the repository (or beside the working directory)."""
     how_to = (
         f"pass data.asset_root=<folder> or set {ASSET_ENV_VAR}=<folder>, where <folder> holds one "
         f"sub-folder per object id with {MESH_FILE} (+ .mtl and texture), as in shared/assets/ycb"
@@ -76,7 +76,9 @@ def _mesh_vertices(mesh_path: Path) -> np.ndarray:
     return vertices
 
 
-def load_objects(object_ids: list[str], asset_root: str | os.PathLike | None = None) -> list[ObjectAsset]:
+def load_objects(
+    object_ids: list[str], asset_root: str | os.PathLike | None = None
+) -> list[ObjectAsset]:
     """Check and describe ``object_ids``; raises ``AssetError`` naming the bad id or file."""
     if not object_ids:
         raise AssetError("data.objects is empty: name at least one YCB object id")

@@ -58,7 +58,9 @@ class RenderConfig:
         for key, ok in checks.items():
             if not ok:
                 value = getattr(self, key)
-                raise ValueError(f"render.{key}={value!r} is invalid: {hints.get(key, 'see RenderConfig')}")
+                raise ValueError(
+                    f"render.{key}={value!r} is invalid: {hints.get(key, 'see RenderConfig')}"
+                )
 
     @property
     def K(self) -> torch.Tensor:
@@ -156,7 +158,9 @@ class ObjectRenderer:
             elif kind == "sphere":
                 builder.add_sphere_visual(radius=size_m, material=material)
             else:
-                builder.add_capsule_visual(radius=size_m[0], half_length=size_m[1], material=material)
+                builder.add_capsule_visual(
+                    radius=size_m[0], half_length=size_m[1], material=material
+                )
             entity = builder.build_kinematic(name=f"occluder_{index}")
             entity.set_pose(sapien.Pose(_PARKED))
             body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
@@ -240,7 +244,9 @@ class ObjectRenderer:
 
         ambient = rng.uniform(0.15, 0.45) * rng.uniform(0.85, 1.15, size=3)
         self._scene.set_ambient_light(ambient.tolist())
-        direction = -sample_hemisphere(1, torch.Generator().manual_seed(int(rng.integers(2**62))))[0]
+        direction = -sample_hemisphere(1, torch.Generator().manual_seed(int(rng.integers(2**62))))[
+            0
+        ]
         color = rng.uniform(0.4, 1.1) * rng.uniform(0.85, 1.15, size=3)
         self._light.set_color(color.tolist())
         # a directional light shines along its entity's +x axis
@@ -252,7 +258,9 @@ class ObjectRenderer:
         matrix[:3, :3] = np.stack([forward, left, up], -1)
         self._light.entity.set_pose(sapien.Pose(matrix))
 
-    def _place_occluders(self, object_index: int, T_world_cam: np.ndarray, rng: np.random.Generator) -> None:
+    def _place_occluders(
+        self, object_index: int, T_world_cam: np.ndarray, rng: np.random.Generator
+    ) -> None:
         import sapien
 
         config = self.config

@@ -1,0 +1,131 @@
+import numpy as np
+import pytest
+import torch
+
+from wbvs_lightning.data import PairConfig, PairDataModule, ViewBank
+from wbvs_lightning.data import sources as sources_module
+from wbvs_lightning.sim.assets import AssetError
+from wbvs_lightning.sim.scene import RenderConfig
+
+OBJECTS = ["003_cracker_box", "009_gelatin_box"]
+TINY = RenderConfig(image_size=32)
+
+
+def datamodule(tmp_path, **overrides) -> PairDataModule:
+    arguments = dict(
+        objects=OBJECTS,
+        render=TINY,
+        train_pairs=6,
+        val_pairs=4,
+        test_pairs=4,
+        views_per_object=5,
+        eval_views_per_object=4,
+        batch_size=2,
+        cache_dir=str(tmp_path / "cache"),
+    )
+    return PairDataModule(**{**arguments, **overrides})
+
+
+@pytest.mark.parametrize("mode", ["online", "bank"])
+def test_same_seed_same_pairs_and_splits_differ(tmp_path, mode):
+    first = datamodule(tmp_path, mode=mode).dataset("train")
+    second = datamodule(tmp_path, mode=mode).dataset("train")
+    for index in (0, 3, 11):  # 11 lies past len: a later epoch's pair
+        a, b = first[index], second[index]
+        assert torch.equal(a["image_src"], b["image_src"]) and torch.equal(a["pose"], b["pose"])
+    other = datamodule(tmp_path, mode=mode, seed=1).dataset("train")[0]
+    assert not torch.equal(other["image_src"], first[0]["image_src"])
+    val = datamodule(tmp_path, mode=mode).dataset("val")[0]
+    assert not torch.equal(val["image_src"], first[0]["image_src"])
+
+
+def test_training_epochs_draw_new_pairs_and_validation_repeats(tmp_path):
+    dm = datamodule(tmp_path)
+    train, val = dm.train_dataloader().sampler, dm.val_dataloader().sampler
+    epoch0 = list(train)
+    train.set_epoch(1)
+    assert set(epoch0).isdisjoint(train) and sorted(epoch0) == list(range(6))
+    val_epoch0 = list(val)
+    val.set_epoch(1)
+    assert list(val) == val_epoch0
+
+
+def test_bank_is_reused_and_invalidated(tmp_path, monkeypatch):
+    dm = datamodule(tmp_path, mode="bank")
+    dm.prepare_data()
+    bank = dm.dataset("train").source
+    assert bank.is_complete and bank.arrays[0]["rgb"].shape == (5, 32, 32, 3)
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("a complete bank was rendered again")
+
+    monkeypatch.setattr(sources_module.ObjectRenderer, "sample_view", no_render)
+    again = datamodule(tmp_path, mode="bank").dataset("train")
+    assert again.source.path == bank.path
+    assert torch.equal(again[0]["image_src"], dm.dataset("train")[0]["image_src"])
+    # any change that alters the images gives another bank, which must be rendered
+    changed = datamodule(tmp_path, mode="bank", render=RenderConfig(image_size=32, fov_deg=50))
+    with pytest.raises(AssertionError, match="rendered again"):
+        changed.dataset("train")
+    assert not datamodule(tmp_path, mode="bank", views_per_object=6)._source("train").is_complete
+
+
+def test_interrupted_bank_build_is_never_taken_as_complete(tmp_path, monkeypatch, assets):
+    calls = {"n": 0}
+    original = sources_module.ObjectRenderer.sample_view
+
+    def flaky(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(sources_module.ObjectRenderer, "sample_view", flaky)
+    bank = ViewBank(assets[:1], TINY, 4, seed=0, cache_dir=tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        bank.build(progress=False)
+    assert not bank.is_complete and not bank.path.exists()
+    assert not list(tmp_path.glob("*.partial-*"))
+    with pytest.raises(RuntimeError, match="not built"):
+        bank.arrays  # noqa: B018
+    monkeypatch.setattr(sources_module.ObjectRenderer, "sample_view", original)
+    assert bank.build(progress=False).is_complete
+
+
+def test_bank_pairs_are_distinct_views_in_range(tmp_path):
+    dm = datamodule(
+        tmp_path,
+        mode="bank",
+        views_per_object=12,
+        pair=PairConfig(centering=False, min_angle_deg=20, max_angle_deg=180),
+    )
+    dataset = dm.dataset("train")
+    for index in range(6):
+        pair = dataset[index]
+        assert not torch.equal(pair["T_world_cam_src"], pair["T_world_cam_tar"])
+
+
+def test_two_workers_yield_distinct_samples(tmp_path):
+    dm = datamodule(tmp_path, num_workers=2, train_pairs=8, batch_size=2)
+    batches = list(dm.train_dataloader())
+    images = torch.cat([b["image_src"] for b in batches]).flatten(1)
+    assert len(images) == 8
+    assert len({tuple(row[:200].tolist()) for row in images}) == 8
+    # and the same pairs as the single-process loader, in the same order
+    single = list(
+        datamodule(tmp_path, num_workers=0, train_pairs=8, batch_size=2).train_dataloader()
+    )
+    assert torch.equal(torch.cat([b["image_src"] for b in single]).flatten(1), images)
+
+
+def test_bad_values_fail_before_work(tmp_path):
+    with pytest.raises(AssetError, match="unknown object"):
+        datamodule(tmp_path, objects=["003_cracker_box", "999_unicorn"])
+    with pytest.raises(ValueError, match="data.mode"):
+        datamodule(tmp_path, mode="stream")
+    with pytest.raises(ValueError, match="data.batch_size"):
+        datamodule(tmp_path, batch_size=0)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    with pytest.raises(PermissionError, match="data.cache_dir"):
+        datamodule(tmp_path, mode="bank", cache_dir=str(blocker / "cache"))

@@ -1,0 +1,67 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from wbvs_lightning.data import OnlineSource, PairConfig, views_to_pair
+from wbvs_lightning.geometry import pose7_to_transform, rotation_angle
+
+
+def make_pairs(renderer, config: PairConfig, count: int = 6, seed: int = 0):
+    source = OnlineSource(renderer.objects, renderer.config)
+    source.renderer = renderer  # reuse the session's scene
+    rng = np.random.default_rng(seed)
+    pairs = []
+    for i in range(count):
+        view_src, view_tar = source.draw_pair(i % len(renderer.objects), config, rng)
+        pairs.append(
+            views_to_pair(view_src, view_tar, i % len(renderer.objects), renderer.config.K, config)
+        )
+    return pairs
+
+
+def test_uncentred_pose_composes_real_cameras(renderer):
+    for pair in make_pairs(renderer, PairConfig(centering=False)):
+        T = pair["T_world_cam_src"] @ pose7_to_transform(pair["pose"])
+        assert torch.allclose(T, pair["T_world_cam_tar"], atol=1e-5)
+        assert torch.equal(pair["T_world_view_src"], pair["T_world_cam_src"])
+        assert pair["scale_src"] == 1
+
+
+def test_centred_pose_is_the_virtual_cameras_rotation(renderer):
+    config = PairConfig(centering=True, object_size=0.45)
+    for pair in make_pairs(renderer, config):
+        assert torch.equal(pair["pose"][:3], torch.zeros(3))
+        R = pair["T_world_view_src"][:3, :3] @ pose7_to_transform(pair["pose"])[:3, :3]
+        assert torch.allclose(R, pair["T_world_view_tar"][:3, :3], atol=1e-5)
+        # both virtual cameras share the real camera centres
+        assert torch.allclose(pair["T_world_view_src"][:3, 3], pair["T_world_cam_src"][:3, 3])
+        size = renderer.config.image_size
+        for key in ("mask_src", "mask_tar"):
+            v, u = torch.nonzero(pair[key], as_tuple=True)
+            centroid = torch.stack([u.float().mean(), v.float().mean()]) + 0.5
+            assert torch.linalg.norm(centroid - size / 2) < 1.0
+            assert math.sqrt(len(u)) == pytest.approx(0.45 * size, rel=0.05)
+        assert pair["angle"] == pytest.approx(
+            float(rotation_angle(pose7_to_transform(pair["pose"])[:3, :3]))
+        )
+
+
+def test_angle_range_is_respected(renderer):
+    config = PairConfig(centering=False, min_angle_deg=40, max_angle_deg=60)
+    angles = [math.degrees(float(p["angle"])) for p in make_pairs(renderer, config, 8)]
+    assert all(40 <= a <= 60 for a in angles), angles
+
+
+def test_mask_background_keeps_only_the_object(renderer):
+    for pair in make_pairs(renderer, PairConfig(centering=False, mask_background=True), 3):
+        assert (pair["image_src"][:, ~pair["mask_src"]] == 0).all()
+        assert pair["image_src"][:, pair["mask_src"]].mean() > 0.05
+
+
+def test_bad_pair_values():
+    with pytest.raises(ValueError, match="object_size"):
+        PairConfig(object_size=2.0)
+    with pytest.raises(ValueError, match="min_angle_deg"):
+        PairConfig(min_angle_deg=90, max_angle_deg=30)

@@ -1,0 +1,95 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from wbvs_lightning.geometry import (
+    centering_to_homography,
+    centred_camera_pose,
+    homography_apply,
+    intrinsics_from_fov,
+    masks_to_centering,
+    pixels_to_rays,
+    rays_to_centering_rotation,
+    warp_images,
+)
+
+
+def mask_centroid_and_size(mask: torch.Tensor) -> tuple[torch.Tensor, float]:
+    v, u = torch.nonzero(mask, as_tuple=True)
+    return torch.stack([u.float().mean(), v.float().mean()]) + 0.5, math.sqrt(len(u))
+
+
+def disc_mask(size: int, centre: tuple[float, float], radius: float) -> torch.Tensor:
+    v, u = torch.meshgrid(torch.arange(size), torch.arange(size), indexing="ij")
+    return ((u + 0.5 - centre[0]) ** 2 + (v + 0.5 - centre[1]) ** 2) < radius**2
+
+
+def test_centering_rotation_takes_ray_to_optical_axis():
+    rays = torch.nn.functional.normalize(torch.randn(50, 3) + torch.tensor([0, 0, 3.0]), dim=-1)
+    R = rays_to_centering_rotation(rays)
+    assert torch.allclose(
+        (R @ rays[..., None])[..., 0], torch.tensor([0, 0, 1.0]).expand(50, 3), atol=1e-5
+    )
+    assert torch.allclose(torch.linalg.det(R), torch.ones(50), atol=1e-5)
+
+
+def test_synthetic_off_centre_masks_are_centred():
+    size = 96
+    K = intrinsics_from_fov(math.radians(60), size, size)
+    masks = torch.stack(
+        [disc_mask(size, (20, 70), 12), disc_mask(size, (75, 30), 8), disc_mask(size, (48, 48), 20)]
+    )
+    centering = masks_to_centering(masks, K, target_size=40)
+    warped = warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
+    for mask in warped:
+        centroid, size_px = mask_centroid_and_size(mask)
+        assert torch.linalg.norm(centroid - K[:2, 2]) < 1.0
+        assert size_px == pytest.approx(40, rel=0.05)
+
+
+def test_homography_inverse_round_trip():
+    K = intrinsics_from_fov(math.radians(45), 64, 64)
+    # small rotations keep the points in front of both cameras
+    R = rays_to_centering_rotation(
+        torch.nn.functional.normalize(torch.randn(8, 3) * 0.2 + torch.tensor([0, 0, 1.0]), dim=-1)
+    )
+    H = centering_to_homography(K.expand(8, 3, 3), R, torch.rand(8) + 0.5)
+    pixels = torch.rand(8, 50, 2) * 64
+    forward = homography_apply(H, pixels)
+    assert torch.allclose(homography_apply(torch.linalg.inv(H), forward), pixels, atol=1e-3)
+    # image round trip: warping by H then H^-1 restores the interior of a smooth image
+    image = torch.linspace(0, 1, 64)[None, None, None].expand(8, 3, 64, 64).clone()
+    identity_scale = centering_to_homography(
+        K.expand(8, 3, 3), torch.eye(3).expand(8, 3, 3), torch.full((8,), 0.8)
+    )
+    back = warp_images(warp_images(image, identity_scale), torch.linalg.inv(identity_scale))
+    assert torch.allclose(back[..., 8:-8, 8:-8], image[..., 8:-8, 8:-8], atol=2e-2)
+
+
+def test_virtual_camera_looks_along_the_centroid_ray():
+    K = intrinsics_from_fov(math.radians(60), 64, 64)
+    mask = disc_mask(64, (15, 40), 6)[None]
+    centering = masks_to_centering(mask, K, 20, iterations=0)
+    T = centred_camera_pose(torch.eye(4)[None], centering.rotation)
+    ray = pixels_to_rays(K, centering.centroid[:, None])[:, 0]
+    assert torch.allclose(T[0, :3, 2], ray[0], atol=1e-5)
+
+
+def test_empty_mask_is_refused():
+    K = intrinsics_from_fov(math.radians(60), 32, 32)
+    with pytest.raises(ValueError, match="empty masks"):
+        masks_to_centering(torch.zeros(2, 32, 32, dtype=torch.bool), K, 10)
+
+
+def test_rendered_views_are_centred(rendered_views, small_render):
+    K = small_render.K
+    masks = torch.from_numpy(np.stack([view.mask for _, view in rendered_views]))
+    target = 0.45 * small_render.image_size
+    centering = masks_to_centering(masks, K, target)
+    warped = warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
+    for mask in warped:
+        centroid, size_px = mask_centroid_and_size(mask)
+        assert torch.linalg.norm(centroid - K[:2, 2]) < 1.0
+        assert size_px == pytest.approx(target, rel=0.05)
