@@ -37,12 +37,16 @@ mesa_ok || install_vulkan
 mesa_ok || { echo "setup: mesa-vulkan-drivers >= 23 could not be installed" >&2; exit 1; }
 
 if [ ! -x .venv/bin/python ]; then
-    python3.11 -m venv .venv
+    python=$(command -v python3.11 || command -v python3)
+    "$python" -c 'import sys; assert sys.version_info[:2] == (3, 11)' 2>/dev/null || {
+        echo "setup: Python 3.11 is needed (found $("$python" --version 2>&1))" >&2; exit 1; }
+    "$python" -m venv .venv
 fi
 stamp=.venv/.wbvs-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-    .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[dev]"
+    # pip warns about every missing local index directory of this machine: keep the log readable
+    .venv/bin/python -m pip install -q --upgrade pip 2> >(grep -v "is ignored: it is neither" >&2)
+    .venv/bin/python -m pip install -q -e ".[dev]" 2> >(grep -v "is ignored: it is neither" >&2)
     # sapien depends on opencv-python; the project uses opencv-python-headless. Both ship
     # the same cv2 module, so reinstall the headless one last to own the cv2 files.
     .venv/bin/python -m pip install -q --force-reinstall --no-deps \

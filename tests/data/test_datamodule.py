@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 import torch
 
@@ -54,7 +53,7 @@ def test_bank_is_reused_and_invalidated(tmp_path, monkeypatch):
     dm = datamodule(tmp_path, mode="bank")
     dm.prepare_data()
     bank = dm.dataset("train").source
-    assert bank.is_complete and bank.arrays[0]["rgb"].shape == (5, 32, 32, 3)
+    assert bank.is_complete and bank.arrays[0]["rgb"].shape == (5, 64, 64, 3)  # render_size
 
     def no_render(*args, **kwargs):
         raise AssertionError("a complete bank was rendered again")

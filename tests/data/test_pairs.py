@@ -16,7 +16,7 @@ def make_pairs(renderer, config: PairConfig, count: int = 6, seed: int = 0):
     for i in range(count):
         view_src, view_tar = source.draw_pair(i % len(renderer.objects), config, rng)
         pairs.append(
-            views_to_pair(view_src, view_tar, i % len(renderer.objects), renderer.config.K, config)
+            views_to_pair(view_src, view_tar, i % len(renderer.objects), renderer.config, config)
         )
     return pairs
 

@@ -84,9 +84,9 @@ def test_empty_mask_is_refused():
 
 
 def test_rendered_views_are_centred(rendered_views, small_render):
-    K = small_render.K
+    K = small_render.render_K
     masks = torch.from_numpy(np.stack([view.mask for _, view in rendered_views]))
-    target = 0.45 * small_render.image_size
+    target = 0.45 * small_render.render_size
     centering = masks_to_centering(masks, K, target)
     warped = warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
     for mask in warped:

@@ -14,7 +14,7 @@ from wbvs_lightning.sim.scene import ObjectRenderer, RenderConfig
 
 
 def test_view_arrays(rendered_views, small_render):
-    size = small_render.image_size
+    size = small_render.render_size
     for _, view in rendered_views:
         assert view.rgb.shape == (size, size, 3) and view.rgb.dtype == np.uint8
         assert view.mask.shape == (size, size) and view.mask.dtype == bool
@@ -22,7 +22,7 @@ def test_view_arrays(rendered_views, small_render):
         assert not view.mask[0].any() and not view.mask[:, -1].any()  # not truncated
         distance = np.linalg.norm(view.T_world_cam[:3, 3])
         depth = view.depth[view.mask]
-        assert 0.2 < depth.min() and depth.max() < distance + 0.25
+        assert depth.min() > 0.2 and depth.max() < distance + 0.25
 
 
 def test_intrinsics_match_sapien(renderer):
@@ -30,7 +30,7 @@ def test_intrinsics_match_sapien(renderer):
     if camera_K is None:
         renderer.scene  # noqa: B018 - builds the scene
         camera_K = renderer._camera.get_intrinsic_matrix()
-    assert np.allclose(camera_K, renderer.config.K.numpy(), atol=1e-3)
+    assert np.allclose(camera_K, renderer.config.render_K.numpy(), atol=1e-3)
 
 
 def test_projected_mesh_matches_the_mask(assets):
@@ -43,12 +43,12 @@ def test_projected_mesh_matches_the_mask(assets):
     T = look_at_to_pose(eye[None], center[None], torch.tensor([0.6]))[0]
     view = renderer.render(0, T.numpy(), np.random.default_rng(0))
     points = transform_points(transform_invert(T), torch.from_numpy(assets[0].points))
-    pixels = camera_points_to_pixels(config.K, points).numpy()
+    pixels = camera_points_to_pixels(config.render_K, points).numpy()
     v, u = np.nonzero(view.mask)
     assert abs(pixels[:, 0].min() - u.min()) < 2 and abs(pixels[:, 0].max() - (u.max() + 1)) < 2
     assert abs(pixels[:, 1].min() - v.min()) < 2 and abs(pixels[:, 1].max() - (v.max() + 1)) < 2
     assert (view.rgb[~view.mask] == 0).all()  # black background
-    depth_at_center = view.depth[48, 48]
+    depth_at_center = view.depth[96, 96]  # render_size 192
     assert depth_at_center == pytest.approx(float((eye - center).norm()), abs=0.1)
 
 
@@ -99,4 +99,4 @@ def test_straight_down_camera_renders(assets):
     T = look_at_to_pose((center + torch.tensor([0, 0, 0.5]))[None], center[None])[0]
     view = renderer.render(0, T.numpy(), np.random.default_rng(0))
     v, u = np.nonzero(view.mask)
-    assert math.hypot(u.mean() + 0.5 - 24, v.mean() + 0.5 - 24) < 4
+    assert math.hypot(u.mean() + 0.5 - 48, v.mean() + 0.5 - 48) < 8  # render_size 96

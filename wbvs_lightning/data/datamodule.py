@@ -36,11 +36,9 @@ class PairDataset(Dataset):
         self.pair = pair
         self.seed = seed
         self.length = length
-        objects = source.renderer.objects if isinstance(source, OnlineSource) else source.objects
-        self.num_objects = len(objects)
-        self.K = (
-            source.renderer.config if isinstance(source, OnlineSource) else source.render_config
-        ).K
+        online = isinstance(source, OnlineSource)
+        self.num_objects = len(source.renderer.objects if online else source.objects)
+        self.render = source.renderer.config if online else source.render_config
 
     def __len__(self) -> int:
         return self.length
@@ -49,7 +47,7 @@ class PairDataset(Dataset):
         rng = np.random.default_rng([self.seed, int(index)])
         object_index = int(rng.integers(self.num_objects))
         view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
-        return views_to_pair(view_src, view_tar, object_index, self.K, self.pair)
+        return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
 
 
 class EpochSampler(Sampler[int]):

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from ..geometry import (
@@ -16,7 +17,7 @@ from ..geometry import (
     transform_to_pose7,
     warp_images,
 )
-from ..sim.scene import View
+from ..sim.scene import RenderConfig, View
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np
 
 
 def views_to_pair(
-    view_src: View, view_tar: View, object_index: int, K: Tensor, config: PairConfig
+    view_src: View, view_tar: View, object_index: int, render: RenderConfig, config: PairConfig
 ) -> dict[str, Tensor]:
     """A training sample from two views; keys:
 
@@ -66,16 +67,16 @@ def views_to_pair(
     ``pose`` ``(7,)`` the 7-vector ``p`` of ``T_src_tar`` between the frames of the two images;
     ``angle`` its rotation angle (rad); ``object_index``; ``T_world_cam_src/tar`` the real cameras;
     ``T_world_view_src/tar`` the image frames (virtual cameras when centred); ``mask_src/tar``
-    the masks of the fed images; ``scale_src/tar`` the centering zoom (1 without centering); ``K``.
+    the masks of the fed images; ``scale_src/tar`` the centering zoom (1 without centering); ``K``
+    the intrinsics of the fed images. Centering works on the ``render_size`` views; the result is
+    then area-averaged down to ``image_size``.
     """
     rgb = np.stack([view_src.rgb, view_tar.rgb])
     images = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255
     masks = torch.from_numpy(np.stack([view_src.mask, view_tar.mask]))
     T_world_cam = torch.from_numpy(np.stack([view_src.T_world_cam, view_tar.T_world_cam]))
-    if config.mask_background:
-        images = images * masks[:, None]
     if config.centering:
-        centering = masks_to_centering(masks, K, config.object_size * masks.shape[-1])
+        centering = masks_to_centering(masks, render.render_K, config.object_size * masks.shape[-1])
         images = warp_images(images, centering.homography)
         masks = (
             warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
@@ -88,6 +89,11 @@ def views_to_pair(
     T_src_tar = poses_to_relative(T_world_view[0], T_world_view[1])
     if config.centering:
         T_src_tar[:3, 3] = 0  # centred views differ by a rotation about the object only
+    if render.supersample > 1:
+        images = F.avg_pool2d(images, render.supersample)
+        masks = F.avg_pool2d(masks[:, None].float(), render.supersample)[:, 0] > 0.5
+    if config.mask_background:
+        images = images * masks[:, None]
     return {
         "image_src": images[0],
         "image_tar": images[1],
@@ -102,7 +108,7 @@ def views_to_pair(
         "mask_tar": masks[1],
         "scale_src": scale[0],
         "scale_tar": scale[1],
-        "K": K,
+        "K": render.K,
     }
 
 

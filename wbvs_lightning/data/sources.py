@@ -118,7 +118,7 @@ class ViewBank:
                     for _ in tqdm(
                         range(self.views_per_object),
                         desc=f"bank {asset.object_id}",
-                        disable=not progress,
+                        disable=None if progress else True,  # None: only on a terminal
                         leave=False,
                     )
                 ]

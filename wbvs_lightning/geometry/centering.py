@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+from torch.nn.utils.rnn import pad_sequence
 
 from .camera import pixels_to_rays
 from .poses import rotation_translation_to_transform
@@ -77,13 +78,17 @@ def masks_to_centering(
     batch, height, width = masks.shape
     if target_size <= 0:
         raise ValueError(f"target_size={target_size!r} px must be positive")
-    weights = masks.reshape(batch, -1).float()
-    counts = weights.sum(-1)
+    counts = masks.reshape(batch, -1).sum(-1).float()
     if bool((counts == 0).any()):
         empty = torch.nonzero(counts == 0).flatten().tolist()
         raise ValueError(f"cannot centre empty masks (batch items {empty}): the object is not seen")
     K = K.expand(batch, 3, 3).to(masks.device, torch.float32)
-    pixels = _pixel_centres(height, width, masks.device).expand(batch, -1, -1)
+    # the mask's pixel centres, padded to a common count with zero weight
+    grid = _pixel_centres(height, width, masks.device)
+    pixels = pad_sequence([grid[m.flatten()] for m in masks], batch_first=True)
+    weights = pad_sequence(
+        [torch.ones(int(c), device=masks.device) for c in counts], batch_first=True
+    )
     centroid = (weights[..., None] * pixels).sum(1) / counts[:, None]
     rotation = rays_to_centering_rotation(pixels_to_rays(K, centroid[:, None])[:, 0])
     ones = torch.ones(batch, device=masks.device)

@@ -65,7 +65,7 @@ def _mesh_vertices(mesh_path: Path) -> np.ndarray:
     import trimesh
 
     try:
-        mesh = trimesh.load(mesh_path, force="mesh", process=False)
+        mesh = trimesh.load(mesh_path, force="mesh", process=False, skip_materials=True)
     except Exception as error:  # trimesh raises many types for a broken file
         raise AssetError(
             f"mesh {mesh_path} could not be read ({error}); replace it with a valid OBJ"

@@ -24,6 +24,7 @@ class RenderConfig:
     """How views are rendered. Everything here changes the images, so it keys the view bank."""
 
     image_size: int = 64
+    supersample: int = 2
     fov_deg: float = 45.0
     radius_range: tuple[float, float] = (0.4, 0.6)
     lookat_jitter: float = 0.04
@@ -39,6 +40,7 @@ class RenderConfig:
         low, high = self.radius_range
         checks = {
             "image_size": self.image_size >= 16,
+            "supersample": 1 <= self.supersample <= 4,
             "fov_deg": 1.0 <= self.fov_deg <= 150.0,
             "radius_range": 0.05 <= low <= high <= 10.0,
             "lookat_jitter": self.lookat_jitter >= 0,
@@ -50,6 +52,7 @@ class RenderConfig:
         }
         hints = {
             "image_size": "at least 16 px",
+            "supersample": "an integer in 1..4",
             "fov_deg": "degrees in [1, 150]",
             "radius_range": "metres with 0.05 <= min <= max <= 10",
             "max_occluders": f"0..{len(_OCCLUDER_SHAPES)}",
@@ -63,9 +66,20 @@ class RenderConfig:
                 )
 
     @property
+    def render_size(self) -> int:
+        """Side of the rendered image: ``image_size * supersample``; pairs are reduced to
+        ``image_size`` after centering, which keeps zoomed-in centred views sharp."""
+        return self.image_size * self.supersample
+
+    @property
     def K(self) -> torch.Tensor:
-        """``(3, 3)`` OpenCV intrinsics of the square render."""
+        """``(3, 3)`` OpenCV intrinsics of the ``image_size`` images the model sees."""
         return intrinsics_from_fov(math.radians(self.fov_deg), self.image_size, self.image_size)
+
+    @property
+    def render_K(self) -> torch.Tensor:
+        """``(3, 3)`` OpenCV intrinsics of the ``render_size`` renders."""
+        return intrinsics_from_fov(math.radians(self.fov_deg), self.render_size, self.render_size)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -73,9 +87,9 @@ class RenderConfig:
 
 @dataclass
 class View:
-    """One render. ``rgb`` uint8 ``(H, W, 3)``, ``mask`` bool ``(H, W)`` (visible object pixels),
-    ``depth`` float32 ``(H, W)`` metres along the optical axis (0 on background),
-    ``T_world_cam`` float32 ``(4, 4)`` OpenCV camera pose in the object's frame."""
+    """One render at ``render_size``. ``rgb`` uint8 ``(H, W, 3)``; ``mask`` bool ``(H, W)``, the
+    visible object pixels; ``depth`` float32 ``(H, W)``, metres along the optical axis (0 on the
+    background); ``T_world_cam`` float32 ``(4, 4)`` OpenCV camera pose in the object's frame."""
 
     rgb: np.ndarray
     mask: np.ndarray
@@ -94,6 +108,15 @@ _OCCLUDER_SHAPES = [
 ]
 
 
+def _extent(size: float | tuple[float, ...]) -> float:
+    """Largest half extent of an occluder shape, metres."""
+    if isinstance(size, float):
+        return size
+    if len(size) == 2:  # capsule
+        return size[0] + size[1]
+    return max(size)
+
+
 def opencv_to_sapien_pose(T_world_cam: np.ndarray):
     """SAPIEN ``Pose`` of a camera entity whose OpenCV pose is the ``(4, 4)`` ``T_world_cam``."""
     import sapien
@@ -104,12 +127,30 @@ def opencv_to_sapien_pose(T_world_cam: np.ndarray):
     return sapien.Pose(matrix)
 
 
+_RENDER_SYSTEM_KEEPALIVE = []
+
+
 def ensure_render_environment() -> None:
-    """SAPIEN's Vulkan needs an ``XDG_RUNTIME_DIR``; provide a private one when it is unset."""
+    """Prepare SAPIEN's Vulkan rendering in this process.
+
+    Vulkan needs an ``XDG_RUNTIME_DIR``: a private one is made when it is unset. SAPIEN frees
+    its device, and with it several seconds of compiled pipelines (lavapipe), when its last
+    scene dies; one render system kept for the process makes later scenes start at once.
+    """
     if not os.environ.get("XDG_RUNTIME_DIR"):
         path = f"/tmp/xdg-runtime-{os.getuid()}"
         os.makedirs(path, mode=0o700, exist_ok=True)
         os.environ["XDG_RUNTIME_DIR"] = path
+    if not _RENDER_SYSTEM_KEEPALIVE:
+        import sapien
+
+        try:
+            _RENDER_SYSTEM_KEEPALIVE.append(sapien.render.RenderSystem())
+        except RuntimeError as error:
+            raise RuntimeError(
+                f"SAPIEN found no Vulkan device ({error}). Install Mesa's lavapipe >= 23 "
+                "(run scripts/setup.sh) or a GPU Vulkan driver."
+            ) from error
 
 
 class ObjectRenderer:
@@ -129,14 +170,8 @@ class ObjectRenderer:
         ensure_render_environment()
         import sapien
 
-        try:
-            scene = sapien.Scene()
-        except RuntimeError as error:
-            raise RuntimeError(
-                f"SAPIEN found no Vulkan device ({error}). Install Mesa's lavapipe >= 23 "
-                "(run scripts/setup.sh) or a GPU Vulkan driver."
-            ) from error
-        size = self.config.image_size
+        scene = sapien.Scene()
+        size = self.config.render_size
         self._camera = scene.add_camera(
             "camera", size, size, math.radians(self.config.fov_deg), 0.01, 10.0
         )
@@ -267,8 +302,13 @@ class ObjectRenderer:
         count = 0
         if config.max_occluders and rng.random() < config.occluder_probability:
             count = int(rng.integers(1, config.max_occluders + 1))
-        chosen = set(rng.choice(len(self._occluders), size=count, replace=False).tolist())
         asset = self.objects[object_index]
+        # only occluders small against the object, so that it stays recognisable
+        fitting = [
+            i for i, (_, size) in enumerate(_OCCLUDER_SHAPES) if _extent(size) <= 0.3 * asset.radius
+        ]
+        count = min(count, len(fitting))
+        chosen = set(rng.choice(fitting, size=count, replace=False).tolist()) if count else set()
         eye = T_world_cam[:3, 3].astype(np.float64)
         right, down = T_world_cam[:3, 0].astype(np.float64), T_world_cam[:3, 1].astype(np.float64)
         for index, (entity, material) in enumerate(self._occluders):
@@ -276,9 +316,9 @@ class ObjectRenderer:
                 entity.set_pose(sapien.Pose(_PARKED))
                 continue
             # on the line of sight, shifted sideways so that it covers part of the object
-            along = rng.uniform(0.5, 0.8)
+            along = rng.uniform(0.7, 0.92)
             angle = rng.uniform(-math.pi, math.pi)
-            offset = rng.uniform(0.4, 1.0) * asset.radius * along
+            offset = rng.uniform(0.5, 1.0) * asset.radius * along
             point = eye + along * (asset.center - eye)
             point = point + offset * (math.cos(angle) * right + math.sin(angle) * down)
             quaternion = rng.normal(size=4)
@@ -287,7 +327,7 @@ class ObjectRenderer:
             material.set_base_color([*rng.uniform(0.05, 0.95, size=3).tolist(), 1.0])
 
     def _background(self, rng: np.random.Generator) -> np.ndarray:
-        size = self.config.image_size
+        size = self.config.render_size
         if self.config.background == "black":
             return np.zeros((size, size, 3), dtype=np.uint8)
         corner_colors = rng.uniform(0, 255, size=(2, 2, 3))

@@ -1,0 +1,57 @@
+# python -m wbvs_lightning fit -c sweeps/centering.yaml
+# The main job: the paper's method (ResNet18 f + MLP h, L_equi + lambda L_geo) on object-centred
+# views, sized for a 2-core CPU (about 20 min). GPU scale: add -c sweeps/gpu.yaml.
+seed_everything: 0
+trainer:
+  max_steps: 1200
+  val_check_interval: 300
+  check_val_every_n_epoch: null
+  log_every_n_steps: 25
+  logger:
+    class_path: lightning.pytorch.loggers.CSVLogger
+    init_args:
+      save_dir: runs
+      name: centering
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: val/rot_err_median
+        mode: min
+        filename: best
+        save_last: true
+        auto_insert_metric_name: false
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+model:
+  class_path: wbvs_lightning.models.EquivariantModule
+  init_args:
+    extractor:
+      class_path: wbvs_lightning.nets.FeatureExtractor
+      init_args:
+        feature_dim: 128
+        weights: null
+    transformer:
+      class_path: wbvs_lightning.nets.MLPTransformer
+    lambda_geo: 1.0
+    geo_scale: 1.0
+    optimizer:
+      class_path: torch.optim.AdamW
+      init_args:
+        lr: 0.001
+        weight_decay: 0.0001
+    warmup_steps: 100
+data:
+  mode: bank
+  objects: [002_master_chef_can, 003_cracker_box, 005_tomato_soup_can, 006_mustard_bottle, 009_gelatin_box, 035_power_drill]
+  render:
+    image_size: 64
+  pair:
+    centering: true
+    object_size: 0.5
+  views_per_object: 400
+  eval_views_per_object: 60
+  train_pairs: 4000
+  val_pairs: 384
+  test_pairs: 384
+  batch_size: 32
+  num_workers: 0
+  cache_dir: runs/cache

@@ -1,0 +1,97 @@
+"""Command line: ``python -m wbvs_lightning <command>``.
+
+``fit``, ``validate``, ``test`` and ``predict`` go to LightningCLI (``-c config.yaml``,
+``class_path``/``init_args``, omegaconf interpolation); the other commands are tools.
+"""
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from lightning.pytorch.cli import LightningCLI
+
+from .data.datamodule import DEFAULT_OBJECTS, PairDataModule
+from .models import RelativePoseModule
+
+LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
+TOOLS = {
+    "preview": "save a contact sheet of raw and centred pairs",
+    "bench-data": "print rendered pairs per second, online and bank",
+}
+
+
+def preview(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning preview", description=TOOLS["preview"]
+    )
+    parser.add_argument("--out", type=Path, default=Path("results/data_preview.png"))
+    parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
+    parser.add_argument("--asset-root", default=None)
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--pairs-per-object", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    from .data.preview import save_contact_sheet
+
+    out = save_contact_sheet(
+        args.out, args.objects, args.asset_root, args.image_size, args.pairs_per_object, args.seed
+    )
+    print(f"saved {out}")
+
+
+def bench_data(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning bench-data", description=TOOLS["bench-data"]
+    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[224, 128])
+    parser.add_argument("--objects", nargs="+", default=["003_cracker_box", "006_mustard_bottle"])
+    parser.add_argument("--pairs", type=int, default=64)
+    parser.add_argument("--workers", type=int, nargs="+", default=[0, 2])
+    parser.add_argument("--views-per-object", type=int, default=64)
+    args = parser.parse_args(argv)
+    from .data.benchmark import run
+
+    run(args.sizes, args.objects, args.pairs, args.workers, args.views_per_object)
+
+
+class WBVSCLI(LightningCLI):
+    """LightningCLI with the values that data and model share linked, not copied."""
+
+    def add_arguments_to_parser(self, parser) -> None:
+        parser.link_arguments("data.render.image_size", "model.init_args.image_size")
+        parser.link_arguments("data.pair.centering", "model.init_args.centred")
+
+
+def lightning_cli(argv: list[str] | None = None, run: bool = True) -> WBVSCLI:
+    """Build (and by default run) the LightningCLI on ``argv`` (``fit -c ...``; default
+    ``sys.argv``). With ``run=False`` ``argv`` has no subcommand and nothing is trained."""
+    return WBVSCLI(
+        model_class=RelativePoseModule,
+        subclass_mode_model=True,
+        datamodule_class=PairDataModule,
+        parser_kwargs={"parser_mode": "omegaconf"},
+        save_config_kwargs={"overwrite": True},
+        # the data's EpochSampler shards across ranks itself; the MLP pose descent needs autograd
+        trainer_defaults={"use_distributed_sampler": False, "inference_mode": False},
+        args=argv,
+        run=run,
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    from_command_line = argv is None
+    argv = sys.argv[1:] if argv is None else argv
+    os.environ.setdefault("WANDB_MODE", "offline")
+    tools = {"preview": preview, "bench-data": bench_data}
+    if argv and argv[0] in LIGHTNING_COMMANDS:
+        lightning_cli(None if from_command_line else argv)
+        return
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in tools:
+        lines = "\n".join(
+            [f"  {name:<12} LightningCLI: -c <config.yaml>, see --help" for name in LIGHTNING_COMMANDS]
+            + [f"  {name:<12} {text}" for name, text in TOOLS.items()]
+        )
+        print(f"usage: python -m wbvs_lightning <command> [options]\n\ncommands:\n{lines}")
+        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+    tools[argv[0]](argv[1:])

@@ -1,0 +1,74 @@
+"""Data throughput: rendered pairs per second, online and from a bank (a benchmark, not a test)."""
+
+import tempfile
+import time
+
+from torch.utils.data import DataLoader
+
+from ..sim.scene import RenderConfig
+from .datamodule import PairDataModule
+from .pairs import PairConfig
+
+
+def measure_pairs_per_second(dm: PairDataModule, pairs: int, num_workers: int) -> float:
+    """Pairs per second through a DataLoader over the train split, after a warm-up batch."""
+    dataset = dm.dataset("train")
+    loader = DataLoader(
+        dataset,
+        batch_size=8,
+        num_workers=num_workers,
+        multiprocessing_context="spawn" if num_workers else None,
+        sampler=range(pairs + 8 * max(1, num_workers)),
+    )
+    iterator = iter(loader)
+    for _ in range(max(1, num_workers)):  # warm-up: each worker builds its scene once
+        next(iterator)
+    start, count = time.perf_counter(), 0
+    for batch in iterator:
+        count += len(batch["pose"])
+    return count / (time.perf_counter() - start)
+
+
+def run(
+    sizes: list[int],
+    objects: list[str],
+    pairs: int,
+    workers: list[int],
+    views_per_object: int,
+    centering: bool = True,
+) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        for size in sizes:
+            for mode in ("online", "bank"):
+                dm = PairDataModule(
+                    objects=objects,
+                    mode=mode,
+                    render=RenderConfig(image_size=size),
+                    pair=PairConfig(centering=centering),
+                    train_pairs=pairs,
+                    views_per_object=views_per_object,
+                    cache_dir=cache,
+                )
+                build_rate = None
+                if mode == "bank":
+                    start = time.perf_counter()
+                    dm.dataset("train")
+                    build_rate = views_per_object * len(objects) / (time.perf_counter() - start)
+                for num_workers in workers:
+                    rate = measure_pairs_per_second(dm, pairs, num_workers)
+                    row = {
+                        "size": size,
+                        "mode": mode,
+                        "workers": num_workers,
+                        "pairs_per_s": rate,
+                        "bank_views_per_s": build_rate,
+                    }
+                    rows.append(row)
+                    bank = f"  (bank build: {build_rate:.1f} views/s)" if build_rate else ""
+                    print(
+                        f"{size:>4} px  {mode:<6}  workers={num_workers}  "
+                        f"{rate:7.1f} pairs/s{bank}",
+                        flush=True,
+                    )
+    return rows

@@ -1,0 +1,139 @@
+"""What both LightningModules share: relative-pose validation metrics and the schedule."""
+
+import math
+from typing import Literal
+
+import lightning as L
+import torch
+from lightning.pytorch.cli import OptimizerCallable
+from torch import Tensor
+
+from ..geometry import quaternion_angle
+
+BASELINE_BINS_DEG = [(0, 60), (60, 120), (120, 180)]
+
+
+class DivergenceError(FloatingPointError):
+    """The training loss became NaN/inf or exploded."""
+
+
+class RelativePoseModule(L.LightningModule):
+    """Base for modules that estimate ``p`` for a pair; subclasses give ``training_step`` and
+    ``predict_pose(batch) -> (B, 7)``. Validation and test log the geodesic rotation error of
+    the estimate (degrees): median, mean, share under 15 deg, per baseline bin, and the error of
+    answering "identity" (the pairs' own rotation) for reference."""
+
+    def __init__(
+        self,
+        optimizer: OptimizerCallable = torch.optim.AdamW,
+        lr_schedule: Literal["constant", "cosine"] = "cosine",
+        warmup_steps: int = 100,
+        image_size: int = 64,
+        centred: bool = True,
+        max_loss: float = 1e4,
+    ) -> None:
+        super().__init__()
+        if lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"model.lr_schedule={lr_schedule!r} must be 'constant' or 'cosine'")
+        self.optimizer_factory = optimizer
+        self.lr_schedule = lr_schedule
+        self.warmup_steps = warmup_steps
+        self.image_size = image_size
+        self.centred = centred
+        self.max_loss = max_loss
+        self._errors: dict[str, list[Tensor]] = {}
+
+    # -- checks ------------------------------------------------------------------------------
+    def setup(self, stage: str) -> None:
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if datamodule is None:
+            return
+        if datamodule.image_size != self.image_size:
+            raise ValueError(
+                f"model.image_size={self.image_size} but data.render.image_size="
+                f"{datamodule.image_size}: train and evaluate at one size (the CLI links them)"
+            )
+        if datamodule.pair.centering != self.centred:
+            raise ValueError(
+                f"model.centred={self.centred} but data.pair.centering={datamodule.pair.centering}"
+            )
+
+    def check_loss(self, loss: Tensor) -> None:
+        if not torch.isfinite(loss) or loss.item() > self.max_loss:
+            last = getattr(self.trainer.checkpoint_callback, "last_model_path", "") or "none yet"
+            raise DivergenceError(
+                f"training loss is {loss.item():.4g} at step {self.global_step} (epoch "
+                f"{self.current_epoch}); stopped. Last good checkpoint: {last}. Lower the "
+                "learning rate (model.optimizer.init_args.lr) or raise the warm-up."
+            )
+
+    # -- evaluation --------------------------------------------------------------------------
+    def predict_pose(self, batch: dict[str, Tensor]) -> Tensor:
+        raise NotImplementedError
+
+    def _evaluate(self, batch: dict[str, Tensor], prefix: str) -> None:
+        estimate = self.predict_pose(batch)
+        error = torch.rad2deg(quaternion_angle(estimate[:, 3:], batch["pose"][:, 3:]))
+        store = self._errors.setdefault(prefix, [])
+        store.append(torch.stack([error, torch.rad2deg(batch["angle"])], -1))
+
+    def _log_errors(self, prefix: str) -> None:
+        rows = self._errors.pop(prefix, [])
+        if not rows:
+            return
+        table = self.all_gather(torch.cat(rows)).reshape(-1, 2)
+        error, baseline = table[:, 0], table[:, 1]
+        metrics = {
+            f"{prefix}/rot_err_median": error.median(),
+            f"{prefix}/rot_err_mean": error.mean(),
+            f"{prefix}/rot_acc_15deg": (error < 15).float().mean(),
+            f"{prefix}/identity_err_median": baseline.median(),
+            f"{prefix}/identity_err_mean": baseline.mean(),
+        }
+        for low, high in BASELINE_BINS_DEG:
+            inside = (baseline >= low) & (baseline < high)
+            if inside.any():
+                metrics[f"{prefix}/rot_err_median_{low}_{high}"] = error[inside].median()
+        self.log_dict(metrics, sync_dist=False, rank_zero_only=True)
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._evaluate(batch, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_errors("val")
+
+    def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._evaluate(batch, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_errors("test")
+
+    def predict_step(self, batch: dict[str, Tensor], batch_idx: int) -> dict[str, Tensor]:
+        return {
+            "pose": self.predict_pose(batch),
+            "target": batch["pose"],
+            "object_index": batch["object_index"],
+        }
+
+    # -- optimisation ------------------------------------------------------------------------
+    def configure_optimizers(self):
+        optimizer = self.optimizer_factory(self.parameters())
+        if self.lr_schedule == "constant" and self.warmup_steps == 0:
+            return optimizer
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warmup = min(self.warmup_steps, total // 2)
+        cosine = self.lr_schedule == "cosine"
+
+        def factor(step: int) -> float:
+            if step < warmup:
+                return (step + 1) / warmup
+            if not cosine:
+                return 1.0
+            progress = (step - warmup) / max(1, total - warmup)
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "step"},
+        }

@@ -1,0 +1,63 @@
+"""RPR baseline: direct relative pose regression with the same backbone (supervised by ``p``)."""
+
+from collections.abc import Callable
+from typing import Literal
+
+import torch
+from lightning.pytorch.cli import OptimizerCallable
+from torch import Tensor
+
+from ..nets import FeatureExtractor, RelativePoseRegressor
+from .base import RelativePoseModule
+
+
+def relative_pose_loss(
+    estimate: Tensor, target: Tensor, translation_weight: float
+) -> tuple[Tensor, Tensor]:
+    """Rotation loss ``1 - <q, q*>^2`` (sign-invariant, smooth); translation loss ``||t - t*||``."""
+    rotation = (1 - (estimate[:, 3:] * target[:, 3:]).sum(-1).pow(2)).mean()
+    translation = translation_weight * (estimate[:, :3] - target[:, :3]).norm(dim=-1).mean()
+    return rotation, translation
+
+
+class RPRModule(RelativePoseModule):
+    """``p = g([f(I_src), f(I_tar)])`` with a shared extractor ``f`` and a regressor ``g``."""
+
+    def __init__(
+        self,
+        extractor: FeatureExtractor,
+        regressor: Callable[[int], RelativePoseRegressor] = RelativePoseRegressor,
+        translation_weight: float = 1.0,
+        optimizer: OptimizerCallable = torch.optim.AdamW,
+        lr_schedule: Literal["constant", "cosine"] = "cosine",
+        warmup_steps: int = 100,
+        image_size: int = 64,
+        centred: bool = True,
+        max_loss: float = 1e4,
+    ) -> None:
+        super().__init__(optimizer, lr_schedule, warmup_steps, image_size, centred, max_loss)
+        self.save_hyperparameters(ignore=["extractor", "regressor", "optimizer"])
+        self.extractor = extractor
+        self.regressor = regressor(extractor.feature_dim)
+        self.translation_weight = translation_weight
+
+    def forward(self, image_src: Tensor, image_tar: Tensor) -> Tensor:
+        features = self.extractor(torch.cat([image_src, image_tar]))
+        estimate = self.regressor(*features.chunk(2))
+        if self.centred:
+            estimate = torch.cat([torch.zeros_like(estimate[:, :3]), estimate[:, 3:]], -1)
+        return estimate
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        estimate = self(batch["image_src"], batch["image_tar"])
+        rotation, translation = relative_pose_loss(estimate, batch["pose"], self.translation_weight)
+        loss = rotation + translation
+        self.check_loss(loss)
+        self.log_dict(
+            {"train/loss": loss, "train/rotation": rotation, "train/translation": translation},
+            prog_bar=True,
+        )
+        return loss
+
+    def predict_pose(self, batch: dict[str, Tensor]) -> Tensor:
+        return self(batch["image_src"], batch["image_tar"])

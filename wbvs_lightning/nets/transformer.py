@@ -1,0 +1,83 @@
+"""Feature transformers ``h(f, p)``: how a feature moves when the camera moves by ``p``.
+
+``p`` is the ``(B, 7)`` vector ``[tx, ty, tz, qw, qx, qy, qz]`` of ``T_src_tar`` (DESIGN.md).
+Each transformer also owns ``embed``, the map from the extractor's raw output to the space it
+acts on (identity for the MLP, orthonormal K x 3 frames for the group action).
+"""
+
+import torch
+from torch import Tensor, nn
+
+from ..geometry import quaternion_to_matrix
+
+
+class FeatureTransformer(nn.Module):
+    """Interface: ``embed(raw) -> f`` and ``forward(f, p) -> h(f, p)``, all ``(B, feature_dim)``."""
+
+    feature_dim: int
+
+    def embed(self, raw: Tensor) -> Tensor:
+        return raw
+
+
+class MLPTransformer(FeatureTransformer):
+    """The paper's ``h``: a 2-layer MLP on ``[f, p]`` (ReLU after the first layer) whose output
+    is a residual added to ``f``. The last layer starts at zero, so ``h(f, p) = f`` at init."""
+
+    def __init__(self, feature_dim: int, hidden_dim: int = 256, pose_dim: int = 7) -> None:
+        super().__init__()
+        if feature_dim < 1:
+            raise ValueError(f"feature_dim={feature_dim!r} must be a positive integer")
+        self.feature_dim = feature_dim
+        self.net = nn.Sequential(
+            nn.Linear(feature_dim + pose_dim, hidden_dim),
+            nn.ReLU(inplace=True),
+            nn.Linear(hidden_dim, feature_dim),
+        )
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(self, features: Tensor, pose: Tensor) -> Tensor:
+        return features + self.net(torch.cat([features, pose], dim=-1))
+
+
+class GroupTransformer(FeatureTransformer):
+    """``h`` as an exact action of SE(3): ``f`` is K 3-D points (a K x 3 matrix ``F``, rows are
+    points in the source camera frame) and ``h(F, p) = (F - t^T) R`` with ``(R, t) = T_src_tar``,
+    i.e. each point is re-expressed in the target camera frame. Equivariance holds by
+    construction and inference is closed-form (``inference.procrustes``).
+
+    ``embed`` orthonormalises the three K-dim columns (QR, the Gram-Schmidt of the prototype)
+    and scales them so ``F^T F = I / 3`` and ``||F|| = 1``: without it the features collapse to
+    rank 1. Under that constraint ``||h(F, p) - F|| = sqrt(8/3) sin(angle / 2)`` for every ``F``,
+    so the paper's geodesic loss is constant: the constraint replaces it.
+    """
+
+    def __init__(self, feature_dim: int, orthonormalize: bool = True) -> None:
+        super().__init__()
+        if feature_dim < 3 or feature_dim % 3:
+            raise ValueError(
+                f"feature_dim={feature_dim!r} must be a positive multiple of 3 (group transformer)"
+            )
+        self.feature_dim = feature_dim
+        self.points = feature_dim // 3
+        self.orthonormalize = orthonormalize
+
+    def as_points(self, features: Tensor) -> Tensor:
+        return features.reshape(features.shape[0], self.points, 3)
+
+    def embed(self, raw: Tensor) -> Tensor:
+        points = self.as_points(raw)
+        if self.orthonormalize:
+            q, r = torch.linalg.qr(points)
+            # fix QR's sign ambiguity so the frame varies smoothly with the input
+            signs = torch.sign(torch.diagonal(r, dim1=-2, dim2=-1))
+            points = q * torch.where(signs == 0, 1.0, signs)[:, None, :] / 3**0.5
+        else:
+            points = points / points.flatten(1).norm(dim=-1).clamp_min(1e-8)[:, None, None]
+        return points.flatten(1)
+
+    def forward(self, features: Tensor, pose: Tensor) -> Tensor:
+        rotation = quaternion_to_matrix(pose[:, 3:])
+        points = self.as_points(features) - pose[:, None, :3]
+        return (points @ rotation).flatten(1)
