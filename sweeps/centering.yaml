@@ -1,10 +1,10 @@
 # python -m wbvs_lightning fit -c sweeps/centering.yaml
 # The main job: the paper's method (ResNet18 f + MLP h, L_equi + lambda L_geo) on object-centred
-# views, sized for a 2-core CPU (about 20 min). GPU scale: add -c sweeps/gpu.yaml.
+# views, sized for a 2-core CPU (about 15 min). GPU scale: add -c sweeps/gpu.yaml.
 seed_everything: 0
 trainer:
-  max_steps: 1200
-  val_check_interval: 300
+  max_steps: 800
+  val_check_interval: 200
   check_val_every_n_epoch: null
   log_every_n_steps: 25
   logger:

@@ -5,7 +5,7 @@ trainer:
   accelerator: gpu
   devices: 1
   precision: 16-mixed
-  max_steps: null
+  max_steps: -1
   max_epochs: 30
   val_check_interval: 1.0
   check_val_every_n_epoch: 1

@@ -18,6 +18,8 @@ LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 TOOLS = {
     "preview": "save a contact sheet of raw and centred pairs",
     "bench-data": "print rendered pairs per second, online and bank",
+    "bench-train": "print training pairs per second: data only, model only, end to end",
+    "report-training": "summarise runs/<name> and runs/init_<name> into results/training",
 }
 
 
@@ -79,17 +81,60 @@ def lightning_cli(argv: list[str] | None = None, run: bool = True) -> WBVSCLI:
     )
 
 
+def bench_train(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning bench-train", description=TOOLS["bench-train"]
+    )
+    parser.add_argument(
+        "-c", "--config", action="append", required=True, help="LightningCLI config(s)"
+    )
+    parser.add_argument("--steps", type=int, default=20)
+    parser.epilog = "Other arguments are LightningCLI overrides, e.g. --data.batch_size=64"
+    args, overrides = parser.parse_known_args(argv)
+    from .models.benchmark import measure_training_throughput
+
+    configs = [item for path in args.config for item in ("-c", path)]
+    cli = lightning_cli(configs + overrides, run=False)
+    rates = measure_training_throughput(cli.model, cli.datamodule, args.steps)
+    data = cli.datamodule
+    print(f"device={rates['device']} image_size={data.image_size} batch={data.batch_size}")
+    for key in ("data_only", "model_only", "end_to_end"):
+        print(f"  {key:<11} {rates[key]:8.1f} pairs/s")
+
+
+def report_training(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning report-training", description=TOOLS["report-training"]
+    )
+    parser.add_argument("names", nargs="+", help="logger names of the runs")
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    parser.add_argument("--out", type=Path, default=Path("results/training"))
+    args = parser.parse_args(argv)
+    from .reports import training_summary, write_summary
+
+    write_summary(training_summary(args.runs_dir, args.names), args.out)
+    print((args.out / "summary.md").read_text())
+
+
 def main(argv: list[str] | None = None) -> None:
     from_command_line = argv is None
     argv = sys.argv[1:] if argv is None else argv
     os.environ.setdefault("WANDB_MODE", "offline")
-    tools = {"preview": preview, "bench-data": bench_data}
+    tools = {
+        "preview": preview,
+        "bench-data": bench_data,
+        "bench-train": bench_train,
+        "report-training": report_training,
+    }
     if argv and argv[0] in LIGHTNING_COMMANDS:
         lightning_cli(None if from_command_line else argv)
         return
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in tools:
         lines = "\n".join(
-            [f"  {name:<12} LightningCLI: -c <config.yaml>, see --help" for name in LIGHTNING_COMMANDS]
+            [
+                f"  {name:<12} LightningCLI: -c <config.yaml>, see --help"
+                for name in LIGHTNING_COMMANDS
+            ]
             + [f"  {name:<12} {text}" for name, text in TOOLS.items()]
         )
         print(f"usage: python -m wbvs_lightning <command> [options]\n\ncommands:\n{lines}")

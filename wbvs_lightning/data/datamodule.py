@@ -164,9 +164,22 @@ class PairDataModule(L.LightningDataModule):
         )
         return ViewBank(self.assets, self.render, count, self.split_seed(split), self.cache_dir)
 
+    @staticmethod
+    def _splits_for(stage: str | None) -> list[str]:
+        wanted = {
+            "fit": ["train", "val"],
+            "validate": ["val"],
+            "test": ["test"],
+            "predict": ["test"],
+        }
+        return wanted.get(stage, list(SPLITS))
+
     def prepare_data(self) -> None:
+        """Render the banks the current trainer stage needs (once, on the main process)."""
         if self.mode == "bank":
-            for split in SPLITS:
+            trainer = getattr(self, "trainer", None)
+            stage = trainer.state.fn.value if trainer is not None and trainer.state.fn else None
+            for split in self._splits_for(stage):
                 self._source(split).build()
 
     def dataset(self, split: str) -> PairDataset:
@@ -180,13 +193,7 @@ class PairDataModule(L.LightningDataModule):
         return self._datasets[split]
 
     def setup(self, stage: str | None = None) -> None:
-        wanted = {
-            "fit": ["train", "val"],
-            "validate": ["val"],
-            "test": ["test"],
-            "predict": ["test"],
-        }
-        for split in wanted.get(stage, list(SPLITS)):
+        for split in self._splits_for(stage):
             self.dataset(split)
 
     def dataloader(self, split: str) -> DataLoader:

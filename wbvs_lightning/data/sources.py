@@ -29,12 +29,22 @@ class OnlineSource:
     ) -> tuple[View, View]:
         """A source view and a target view whose camera rotation lies in the pair's range.
 
-        The target pose is chosen among ``candidates`` sampled poses before anything is rendered.
+        The target pose is chosen before anything is rendered, among ``candidates`` poses: half
+        from the hemisphere, half turned about the object by an angle in the range (so narrow
+        ranges are reachable too).
         """
         renderer = self.renderer
         source = renderer.sample_view(object_index, rng)
+        angle_range = (config.min_angle_deg, config.max_angle_deg)
         for _ in range(20):
-            poses = renderer.sample_pose(object_index, rng, candidates)
+            poses = np.concatenate(
+                [
+                    renderer.sample_pose(object_index, rng, candidates // 2),
+                    renderer.sample_pose_near(
+                        object_index, source.T_world_cam, angle_range, rng, candidates // 2
+                    ),
+                ]
+            )
             pose = poses[pick_in_range(camera_angles(source.T_world_cam, poses), config, rng)]
             target = renderer.render(object_index, pose, rng)
             if renderer.accepts(target):

@@ -37,7 +37,7 @@ from .rotations import (
     random_rotation,
     rotation_angle,
 )
-from .sampling import sample_camera_poses, sample_hemisphere, sample_roll
+from .sampling import sample_camera_poses, sample_hemisphere, sample_poses_near, sample_roll
 
 __all__ = [
     "Centering",
@@ -65,6 +65,7 @@ __all__ = [
     "rotation_translation_to_transform",
     "sample_camera_poses",
     "sample_hemisphere",
+    "sample_poses_near",
     "sample_roll",
     "transform_compose",
     "transform_invert",

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from .camera import look_at_to_pose
+from .rotations import axis_angle_to_matrix
 
 
 def sample_hemisphere(
@@ -55,3 +56,28 @@ def sample_camera_poses(
     jitter_radius = lookat_jitter * torch.rand(n, 1, generator=generator) ** (1 / 3)
     target = center + jitter_direction * jitter_radius
     return look_at_to_pose(center + directions * radii, target, sample_roll(n, generator))
+
+
+def sample_poses_near(
+    transform_world_cam: Tensor,
+    center: Tensor,
+    angle_range: tuple[float, float],
+    n: int,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """``(n, 4, 4)`` poses made by turning the ``(4, 4)`` camera pose about the world point
+    ``center`` by a random axis and an angle uniform in ``angle_range`` (radians).
+
+    The relative rotation to the original camera has exactly that angle, and the camera keeps
+    its distance to ``center``; callers filter out poses below the horizon.
+    """
+    axis = torch.randn(n, 3, generator=generator)
+    axis = axis / axis.norm(dim=-1, keepdim=True)
+    low, high = angle_range
+    angle = low + (high - low) * torch.rand(n, 1, generator=generator)
+    rotation = axis_angle_to_matrix(axis * angle)
+    turned = torch.zeros(n, 4, 4)
+    turned[:, :3, :3] = rotation
+    turned[:, :3, 3] = center - (rotation @ center[:, None])[..., 0]
+    turned[:, 3, 3] = 1
+    return turned @ transform_world_cam

@@ -58,6 +58,16 @@ class RelativePoseModule(L.LightningModule):
                 f"model.centred={self.centred} but data.pair.centering={datamodule.pair.centering}"
             )
 
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        saved = checkpoint.get("hyper_parameters", {})
+        sources = {"image_size": "data.render.image_size", "centred": "data.pair.centering"}
+        for key, source in sources.items():
+            if key in saved and saved[key] != getattr(self, key):
+                raise ValueError(
+                    f"the checkpoint was trained with model.{key}={saved[key]} but this run has "
+                    f"{getattr(self, key)} (set by {source}); use the checkpoint's data settings"
+                )
+
     def check_loss(self, loss: Tensor) -> None:
         if not torch.isfinite(loss) or loss.item() > self.max_loss:
             last = getattr(self.trainer.checkpoint_callback, "last_model_path", "") or "none yet"

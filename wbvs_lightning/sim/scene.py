@@ -11,7 +11,12 @@ from typing import Literal
 import numpy as np
 import torch
 
-from ..geometry import intrinsics_from_fov, sample_camera_poses, sample_hemisphere
+from ..geometry import (
+    intrinsics_from_fov,
+    sample_camera_poses,
+    sample_hemisphere,
+    sample_poses_near,
+)
 from .assets import ObjectAsset
 
 # Columns: SAPIEN's camera axes (x forward, y left, z up) written in the OpenCV camera frame.
@@ -263,6 +268,24 @@ class ObjectRenderer:
             generator,
         ).numpy()
         return poses[0] if n == 1 else poses
+
+    def sample_pose_near(
+        self,
+        object_index: int,
+        T_world_cam: np.ndarray,
+        angle_range_deg: tuple[float, float],
+        rng: np.random.Generator,
+        n: int,
+    ) -> np.ndarray:
+        """``(m, 4, 4)`` poses (``m <= n``) turned about the object by an angle in the range,
+        kept above ``min_elevation_deg``."""
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        center = torch.from_numpy(self.objects[object_index].center)
+        low, high = (math.radians(a) for a in angle_range_deg)
+        poses = sample_poses_near(torch.from_numpy(T_world_cam), center, (low, high), n, generator)
+        offset = poses[:, :3, 3] - center
+        elevation = torch.asin((offset[:, 2] / offset.norm(dim=-1)).clamp(-1, 1))
+        return poses[elevation >= math.radians(self.config.min_elevation_deg)].numpy()
 
     def accepts(self, view: View) -> bool:
         mask = view.mask

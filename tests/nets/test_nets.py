@@ -1,0 +1,101 @@
+import math
+
+import pytest
+import torch
+import torchvision
+
+from wbvs_lightning.geometry import (
+    matrix_to_quaternion,
+    pose7_to_transform,
+    random_rotation,
+    transform_to_pose7,
+)
+from wbvs_lightning.nets import (
+    FeatureExtractor,
+    GroupTransformer,
+    MLPTransformer,
+    RelativePoseRegressor,
+)
+
+
+def random_poses(n: int, seed: int, translation: float = 0.0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    rotation = matrix_to_quaternion(random_rotation(n, g))
+    return torch.cat([translation * torch.randn(n, 3, generator=g), rotation], -1)
+
+
+def test_extractor_shapes_and_errors():
+    extractor = FeatureExtractor(feature_dim=16, hidden_dim=32).eval()
+    assert extractor(torch.rand(3, 3, 32, 32)).shape == (3, 16)
+    with pytest.raises(ValueError, match="feature_dim"):
+        FeatureExtractor(feature_dim=0)
+    with pytest.raises(ValueError, match="backbone='vgg'"):
+        FeatureExtractor(backbone="vgg")
+
+
+def test_imagenet_weights_go_through_torchvision_loading(monkeypatch):
+    """The option uses torchvision's own weight loading; here it is fed offline."""
+    calls = []
+    reference = torchvision.models.resnet18().state_dict()
+
+    def offline_state_dict(self, *args, **kwargs):
+        calls.append(self)
+        return reference
+
+    monkeypatch.setattr(torchvision.models.WeightsEnum, "get_state_dict", offline_state_dict)
+    extractor = FeatureExtractor(weights="imagenet")
+    assert calls == [torchvision.models.ResNet18_Weights.IMAGENET1K_V1]
+    assert torch.equal(extractor.trunk.conv1.weight, reference["conv1.weight"])
+
+
+def test_mlp_transformer_is_residual():
+    h = MLPTransformer(feature_dim=8, hidden_dim=16)
+    f, p = torch.randn(5, 8), random_poses(5, 0)
+    assert torch.equal(h(f, p), f)  # zero-initialised last layer
+    torch.nn.init.normal_(h.net[-1].weight)
+    assert torch.allclose(h(f, p) - f, h.net(torch.cat([f, p], -1)))
+
+
+def test_identity_pose_is_learnable():
+    torch.manual_seed(0)
+    h = MLPTransformer(feature_dim=8, hidden_dim=32)
+    torch.nn.init.normal_(h.net[-1].weight, std=0.5)
+    identity = torch.tensor([0, 0, 0, 1.0, 0, 0, 0]).expand(64, 7)
+    f = torch.randn(64, 8)
+    optimizer = torch.optim.Adam(h.parameters(), lr=1e-2)
+    first = None
+    for _ in range(200):
+        loss = (h(f, identity) - f).pow(2).sum(-1).mean()
+        first = first if first is not None else loss.item()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert first > 0.1 and loss.item() < 1e-3 * first
+
+
+def test_group_transformer_is_an_action_with_orthonormal_frames():
+    h = GroupTransformer(feature_dim=12)
+    f = h.embed(torch.randn(6, 12))
+    points = h.as_points(f)
+    gram = points.transpose(1, 2) @ points
+    assert torch.allclose(gram, torch.eye(3).expand(6, 3, 3) / 3, atol=1e-5)
+    p1, p2 = random_poses(6, 1, 0.3), random_poses(6, 2, 0.3)
+    composed = transform_to_pose7(pose7_to_transform(p1) @ pose7_to_transform(p2))
+    assert torch.allclose(h(h(f, p1), p2), h(f, composed), atol=1e-5)
+    identity = torch.tensor([0, 0, 0, 1.0, 0, 0, 0]).expand(6, 7)
+    assert torch.allclose(h(f, identity), f, atol=1e-6)
+    # the geodesic relation holds by construction for rotations
+    rotation_only = torch.cat([torch.zeros(6, 3), p1[:, 3:]], -1)
+    angle = 2 * torch.acos(rotation_only[:, 3].clamp(max=1))
+    distance = (h(f, rotation_only) - f).norm(dim=-1)
+    assert torch.allclose(distance, math.sqrt(8 / 3) * torch.sin(angle / 2), atol=1e-5)
+    with pytest.raises(ValueError, match="multiple of 3"):
+        GroupTransformer(feature_dim=128)
+
+
+def test_rpr_outputs_a_canonical_unit_quaternion():
+    regressor = RelativePoseRegressor(feature_dim=8)
+    out = regressor(torch.randn(4, 8), torch.randn(4, 8))
+    assert out.shape == (4, 7)
+    assert torch.allclose(out[:, 3:].norm(dim=-1), torch.ones(4), atol=1e-5)
+    assert (out[:, 3] >= 0).all()

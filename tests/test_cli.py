@@ -1,0 +1,195 @@
+"""LightningCLI: every sweep instantiates, short fits of both modules, resume, divergence, DDP."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from lightning.pytorch.callbacks import Callback
+
+from wbvs_lightning.cli import lightning_cli
+from wbvs_lightning.models import DivergenceError, EquivariantModule, RPRModule
+
+ROOT = Path(__file__).resolve().parents[1]
+MAIN = str(ROOT / "sweeps" / "centering.yaml")
+TINY = str(ROOT / "tests" / "fixtures" / "tiny.yaml")
+SWEEPS = sorted(p for p in (ROOT / "sweeps").glob("*.yaml") if p.name != "centering.yaml")
+
+
+def run_args(tmp_path: Path) -> list[str]:
+    return [
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        f"--data.cache_dir={tmp_path / 'cache'}",
+    ]
+
+
+@pytest.mark.parametrize(
+    "sweep", [None, *SWEEPS], ids=lambda p: "centering" if p is None else p.stem
+)
+def test_every_sweep_instantiates(sweep, tmp_path):
+    configs = ["-c", MAIN] + ([] if sweep is None else ["-c", str(sweep)])
+    cpu = ["--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.precision=32-true"]
+    cli = lightning_cli(configs + cpu + run_args(tmp_path), run=False)
+    assert cli.model.image_size == cli.datamodule.image_size  # linked, not copied
+    assert cli.model.centred == cli.datamodule.pair.centering
+    first_comment = (sweep or Path(MAIN)).read_text().splitlines()[0]
+    assert first_comment.startswith("# python -m wbvs_lightning fit -c sweeps/centering.yaml")
+
+
+def fit(tmp_path: Path, *extra: str) -> Path:
+    lightning_cli(["fit", "-c", MAIN, "-c", TINY, *run_args(tmp_path), *extra])
+    return next((tmp_path / "runs").glob("*/version_*"))
+
+
+@pytest.mark.parametrize(
+    "extra", [[], ["-c", str(ROOT / "sweeps" / "rpr.yaml")]], ids=["equivariant", "rpr"]
+)
+def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
+    run = fit(tmp_path, *extra)
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["data"]["render"]["image_size"] == 32  # the resolved config of the run
+    hparams = yaml.safe_load((run / "hparams.yaml").read_text())
+    assert hparams["image_size"] == 32 and hparams["centred"] is True  # linked into the model
+    assert {"best.ckpt", "last.ckpt"} <= {p.name for p in (run / "checkpoints").iterdir()}
+    metrics = (run / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"train/loss", "val/rot_err_median", "val/identity_err_median"} <= set(metrics)
+    module = RPRModule if extra else EquivariantModule
+    assert module.__name__ in saved["model"]["class_path"]
+
+
+def test_fit_learns_on_a_fixed_batch():
+    """A few steps on one repeated batch lower the equivariance loss (shapes, grads, optimiser)."""
+    torch.manual_seed(0)
+    from wbvs_lightning.nets import FeatureExtractor
+
+    model = EquivariantModule(FeatureExtractor(feature_dim=12, hidden_dim=32), image_size=32)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    batch = {
+        "image_src": torch.rand(8, 3, 32, 32),
+        "image_tar": torch.rand(8, 3, 32, 32),
+        "pose": torch.tensor([[0, 0, 0, 0.9, 0.3, 0.3, 0.1]]).expand(8, 7),
+    }
+    model.log_dict = lambda *args, **kwargs: None
+    model.check_loss = lambda loss: None
+    losses = []
+    for _ in range(15):
+        loss = model.training_step(batch, 0)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.7 * losses[0]
+
+
+def test_resume_from_checkpoint(tmp_path):
+    run = fit(tmp_path)
+    last = run / "checkpoints" / "last.ckpt"
+    lightning_cli(
+        [
+            "fit",
+            "-c",
+            MAIN,
+            "-c",
+            TINY,
+            *run_args(tmp_path),
+            "--trainer.max_steps=5",
+            f"--ckpt_path={last}",
+        ]
+    )
+    resumed = torch.load(
+        next((tmp_path / "runs").glob("*/version_1")) / "checkpoints" / "last.ckpt",
+        weights_only=False,
+    )
+    assert resumed["global_step"] == 5
+
+
+class PoisonWeights(Callback):
+    """Turns the weights to NaN after the first validation, as a diverging run would."""
+
+    def on_train_batch_start(self, trainer, module, batch, batch_idx):
+        if trainer.global_step == 4:
+            with torch.no_grad():
+                next(module.parameters()).fill_(float("nan"))
+
+
+def test_divergence_stops_with_a_message_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    import wbvs_lightning.cli as cli_module
+
+    original = cli_module.WBVSCLI.instantiate_trainer
+
+    def with_poison(self, **kwargs):
+        trainer = original(self, **kwargs)
+        trainer.callbacks.append(PoisonWeights())
+        return trainer
+
+    monkeypatch.setattr(cli_module.WBVSCLI, "instantiate_trainer", with_poison)
+    with pytest.raises(DivergenceError, match="Last good checkpoint: .*last.ckpt"):
+        fit(tmp_path, "--trainer.max_steps=8")
+    checkpoint = torch.load(
+        next((tmp_path / "runs").glob("*/version_*")) / "checkpoints" / "last.ckpt",
+        weights_only=False,
+    )
+    assert checkpoint["global_step"] == 3
+    assert all(
+        torch.isfinite(v).all() for v in checkpoint["state_dict"].values() if v.is_floating_point()
+    )
+
+
+def test_bad_config_values_fail_at_start(tmp_path):
+    with pytest.raises((SystemExit, ValueError)):
+        lightning_cli(
+            ["fit", "-c", MAIN, "-c", TINY, *run_args(tmp_path), "--model.init_args.lambda_geo=-1"]
+        )
+    with pytest.raises(ValueError, match="feature_dim"):
+        lightning_cli(
+            [
+                "-c",
+                MAIN,
+                "-c",
+                TINY,
+                *run_args(tmp_path),
+                "--model.init_args.extractor.init_args.feature_dim=0",
+            ],
+            run=False,
+        )
+
+
+def test_checkpoint_and_data_of_different_sizes_are_refused(tmp_path):
+    run = fit(tmp_path)
+    with pytest.raises(ValueError, match="trained with model.image_size=32 but this run has 48"):
+        lightning_cli(
+            [
+                "validate",
+                "-c",
+                MAIN,
+                "-c",
+                TINY,
+                *run_args(tmp_path),
+                "--data.render.image_size=48",
+                f"--ckpt_path={run / 'checkpoints' / 'last.ckpt'}",
+            ]
+        )
+
+
+@pytest.mark.slow
+def test_ddp_on_two_cpu_processes(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "wbvs_lightning",
+        "fit",
+        "-c",
+        MAIN,
+        "-c",
+        TINY,
+        *run_args(tmp_path),
+        "--trainer.strategy=ddp",
+        "--trainer.accelerator=cpu",
+        "--trainer.devices=2",
+    ]
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = next((tmp_path / "runs").glob("*/version_*"))
+    assert (run / "checkpoints" / "last.ckpt").exists()

@@ -1,0 +1,5 @@
+"""Callbacks used during ``fit``."""
+
+from .curriculum import BaselineCurriculum
+
+__all__ = ["BaselineCurriculum"]
