@@ -21,7 +21,15 @@ class RelativePoseModule(L.LightningModule):
     """Base for modules that estimate ``p`` for a pair; subclasses give ``training_step`` and
     ``predict_pose(batch) -> (B, 7)``. Validation and test log the geodesic rotation error of
     the estimate (degrees): median, mean, share under 15 deg, per baseline bin, and the error of
-    answering "identity" (the pairs' own rotation) for reference."""
+    answering "identity" (the pairs' own rotation) for reference.
+
+    Args:
+        optimizer: optimiser class and its arguments (``class_path``/``init_args``).
+        lr_schedule: linear warm-up over ``warmup_steps``, then constant or cosine to 0.
+        image_size, centred: the data settings the model is trained for (linked from
+            ``data.render.image_size`` and ``data.pair.centering`` by the CLI; checked).
+        max_loss: a training loss above this (or NaN) stops the run.
+    """
 
     def __init__(
         self,

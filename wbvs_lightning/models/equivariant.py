@@ -1,10 +1,8 @@
 """The paper's self-supervised Siamese model: ``L = L_equi + lambda * L_geo``."""
 
 from collections.abc import Callable
-from typing import Literal
 
 import torch
-from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor
 
 from ..geometry import quaternion_angle
@@ -41,6 +39,7 @@ class EquivariantModule(RelativePoseModule):
         geo_scale: the constant ``c`` in ``L_geo``.
         translation_weight: metres-to-radians weight of ``||t||`` in ``||p||``.
         inference: settings of the pose descent used for validation and prediction.
+        **kwargs: optimiser, schedule and shared settings of ``RelativePoseModule``.
     """
 
     def __init__(
@@ -51,14 +50,9 @@ class EquivariantModule(RelativePoseModule):
         geo_scale: float = 1.0,
         translation_weight: float = 1.0,
         inference: InferenceConfig = InferenceConfig(),
-        optimizer: OptimizerCallable = torch.optim.AdamW,
-        lr_schedule: Literal["constant", "cosine"] = "cosine",
-        warmup_steps: int = 100,
-        image_size: int = 64,
-        centred: bool = True,
-        max_loss: float = 1e4,
+        **kwargs,
     ) -> None:
-        super().__init__(optimizer, lr_schedule, warmup_steps, image_size, centred, max_loss)
+        super().__init__(**kwargs)
         if lambda_geo < 0:
             raise ValueError(f"model.lambda_geo={lambda_geo!r} must be >= 0")
         if geo_scale <= 0:

@@ -1,10 +1,8 @@
 """RPR baseline: direct relative pose regression with the same backbone (supervised by ``p``)."""
 
 from collections.abc import Callable
-from typing import Literal
 
 import torch
-from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor
 
 from ..nets import FeatureExtractor, RelativePoseRegressor
@@ -21,21 +19,17 @@ def relative_pose_loss(
 
 
 class RPRModule(RelativePoseModule):
-    """``p = g([f(I_src), f(I_tar)])`` with a shared extractor ``f`` and a regressor ``g``."""
+    """``p = g([f(I_src), f(I_tar)])`` with a shared extractor ``f`` and a regressor ``g``;
+    ``**kwargs`` go to ``RelativePoseModule`` (optimiser, schedule, shared settings)."""
 
     def __init__(
         self,
         extractor: FeatureExtractor,
         regressor: Callable[[int], RelativePoseRegressor] = RelativePoseRegressor,
         translation_weight: float = 1.0,
-        optimizer: OptimizerCallable = torch.optim.AdamW,
-        lr_schedule: Literal["constant", "cosine"] = "cosine",
-        warmup_steps: int = 100,
-        image_size: int = 64,
-        centred: bool = True,
-        max_loss: float = 1e4,
+        **kwargs,
     ) -> None:
-        super().__init__(optimizer, lr_schedule, warmup_steps, image_size, centred, max_loss)
+        super().__init__(**kwargs)
         self.save_hyperparameters(ignore=["extractor", "regressor", "optimizer"])
         self.extractor = extractor
         self.regressor = regressor(extractor.feature_dim)
