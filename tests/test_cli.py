@@ -193,3 +193,23 @@ def test_ddp_on_two_cpu_processes(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     run = next((tmp_path / "runs").glob("*/version_*"))
     assert (run / "checkpoints" / "last.ckpt").exists()
+
+
+@pytest.mark.slow
+def test_wandb_logger_works_offline(tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    lightning_cli(
+        [
+            "fit",
+            "-c",
+            MAIN,
+            "-c",
+            TINY,
+            "-c",
+            str(ROOT / "sweeps" / "wandb.yaml"),
+            f"--trainer.logger.init_args.save_dir={tmp_path}",
+            f"--data.cache_dir={tmp_path / 'cache'}",
+        ]
+    )
+    runs = list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(runs) == 1 and runs[0].stat().st_size > 0
