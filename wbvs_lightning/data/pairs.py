@@ -67,7 +67,8 @@ def views_to_pair(
     ``pose`` ``(7,)`` the 7-vector ``p`` of ``T_src_tar`` between the frames of the two images;
     ``angle`` its rotation angle (rad); ``object_index``; ``T_world_cam_src/tar`` the real cameras;
     ``T_world_view_src/tar`` the image frames (virtual cameras when centred); ``mask_src/tar``
-    the masks of the fed images; ``scale_src/tar`` the centering zoom (1 without centering); ``K``
+    the masks of the fed images; ``scale_src/tar`` the centering zoom (1 without centering) and
+    ``centering_src/tar`` its rotation ``R_virtual_camera`` (found from the mask alone); ``K``
     the intrinsics of the fed images. Centering works on the ``render_size`` views; the result is
     then area-averaged down to ``image_size``.
     """
@@ -82,10 +83,10 @@ def views_to_pair(
             warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
         )
         T_world_view = centred_camera_pose(T_world_cam, centering.rotation)
-        scale = centering.scale
+        scale, rotation = centering.scale, centering.rotation
     else:
         T_world_view = T_world_cam
-        scale = torch.ones(2)
+        scale, rotation = torch.ones(2), torch.eye(3).expand(2, 3, 3)
     T_src_tar = poses_to_relative(T_world_view[0], T_world_view[1])
     if config.centering:
         T_src_tar[:3, 3] = 0  # centred views differ by a rotation about the object only
@@ -108,6 +109,8 @@ def views_to_pair(
         "mask_tar": masks[1],
         "scale_src": scale[0],
         "scale_tar": scale[1],
+        "centering_src": rotation[0],
+        "centering_tar": rotation[1],
         "K": render.K,
     }
 

@@ -1,0 +1,185 @@
+"""Servo episodes: a start and a target wrist-camera pose per episode, both reachable.
+
+File format (JSON, ``format: wbvs-servo-episodes/1``)::
+
+    {"format": "wbvs-servo-episodes/1",
+     "scene": {"image_size": 64, "fov_deg": 45.0, "object_position": [0.55, 0.0]},
+     "episodes": [{"id": 0, "object_id": "003_cracker_box",
+                   "q_start": [7 joint angles, rad], "q_target": [7 joint angles, rad],
+                   "T_world_cam_start": 4x4, "T_world_cam_target": 4x4}, ...]}
+
+Poses are OpenCV wrist-camera poses in the robot base (= world) frame, metres; the object rests
+unrotated on the table at ``object_position``. ``q_*`` are the joint angles that put the camera
+there (checked against the poses on load).
+"""
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..geometry import geodesic_angle, sample_camera_poses
+from ..sim.robot import PandaKinematics, RobotSceneConfig
+
+FORMAT = "wbvs-servo-episodes/1"
+PACKAGED = Path(__file__).with_name("episodes")
+
+
+class EpisodeError(ValueError):
+    """A malformed episodes file: the message names the episode and field."""
+
+
+@dataclass
+class Episode:
+    id: int
+    object_id: str
+    q_start: list[float]
+    q_target: list[float]
+    T_world_cam_start: list[list[float]]
+    T_world_cam_target: list[list[float]]
+
+    @property
+    def baseline_deg(self) -> float:
+        start, target = (
+            torch.tensor(m)[:3, :3] for m in (self.T_world_cam_start, self.T_world_cam_target)
+        )
+        return math.degrees(float(geodesic_angle(start, target)))
+
+
+def generate_episodes(
+    object_ids: list[str],
+    object_centers: dict[str, np.ndarray],
+    per_object: int,
+    scene: RobotSceneConfig,
+    kinematics: PandaKinematics,
+    seed: int = 0,
+    radius_range: tuple[float, float] = (0.4, 0.5),
+    baseline_deg: tuple[float, float] = (30.0, 150.0),
+    candidates: int = 96,
+) -> list[Episode]:
+    """``per_object`` episodes per object: camera poses on the hemisphere around the object
+    (looking at its centre, roll uniform), kept if IK reaches them, paired so that the start-to-
+    target rotation lies in ``baseline_deg`` (spread uniformly over that range)."""
+    generator = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    episodes: list[Episode] = []
+    for object_id in object_ids:
+        center = torch.tensor([*scene.object_position, 0.0]) + torch.from_numpy(
+            object_centers[object_id]
+        )
+        poses = sample_camera_poses(
+            candidates, center, radius_range, 0.0, math.radians(20), generator
+        )
+        solution = kinematics.solve_camera(poses)
+        reachable = torch.nonzero(solution.success).flatten().tolist()
+        if len(reachable) < 2:
+            raise RuntimeError(
+                f"fewer than 2 reachable views of {object_id}: move object_position closer"
+            )
+        made = 0
+        wanted = np.linspace(*baseline_deg, per_object)
+        for goal in rng.permutation(wanted):
+            best, best_gap = None, 10.0  # accept a pair within 10 deg of the wanted baseline
+            for i in rng.permutation(reachable):
+                angles = torch.rad2deg(
+                    geodesic_angle(
+                        poses[i, :3, :3].expand(len(reachable), 3, 3), poses[reachable, :3, :3]
+                    )
+                )
+                gap, j = (angles - float(goal)).abs().min(0)
+                if gap < best_gap:
+                    best, best_gap = (i, reachable[int(j)]), float(gap)
+                if best_gap < 2.0:
+                    break
+            if best is None:
+                continue
+            i, j = best
+            episodes.append(
+                Episode(
+                    id=len(episodes),
+                    object_id=object_id,
+                    q_start=solution.q[i].tolist(),
+                    q_target=solution.q[j].tolist(),
+                    T_world_cam_start=kinematics.camera_pose(solution.q[i : i + 1])[0].tolist(),
+                    T_world_cam_target=kinematics.camera_pose(solution.q[j : j + 1])[0].tolist(),
+                )
+            )
+            made += 1
+        if made < per_object:
+            raise RuntimeError(
+                f"only {made}/{per_object} episodes for {object_id} in {baseline_deg} deg"
+            )
+    return episodes
+
+
+def save_episodes(path: Path, episodes: list[Episode], scene: RobotSceneConfig) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    content = {"format": FORMAT, "scene": asdict(scene), "episodes": [asdict(e) for e in episodes]}
+    path.write_text(json.dumps(content, indent=1))
+
+
+def _check_transform(value, where: str) -> None:
+    matrix = np.asarray(value, dtype=np.float64)
+    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+        raise EpisodeError(f"{where} must be a finite 4x4 matrix")
+    rotation = matrix[:3, :3]
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-4) or np.linalg.det(rotation) < 0:
+        raise EpisodeError(f"{where} has no rotation in its top-left 3x3 block")
+    if not np.allclose(matrix[3], [0, 0, 0, 1]):
+        raise EpisodeError(f"{where} must end with the row [0, 0, 0, 1]")
+
+
+def load_episodes(
+    path: str | Path, known_objects: list[str]
+) -> tuple[list[Episode], RobotSceneConfig]:
+    """Read and check an episodes file; ``EpisodeError`` names what is wrong, before any
+    episode runs."""
+    path = Path(path)
+    if not path.is_file():
+        packaged = PACKAGED / path.name
+        if not packaged.is_file():
+            shipped = sorted(p.name for p in PACKAGED.glob("*.json"))
+            raise EpisodeError(f"episodes file {path} not found (packaged files: {shipped})")
+        path = packaged
+    try:
+        content = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise EpisodeError(f"{path} is not JSON: {error}") from error
+    if content.get("format") != FORMAT:
+        raise EpisodeError(f"{path}: 'format' must be {FORMAT!r}")
+    scene_fields = content.get("scene", {})
+    scene = RobotSceneConfig(
+        **{
+            **scene_fields,
+            "object_position": tuple(scene_fields.get("object_position", (0.55, 0.0))),
+        }
+    )
+    episodes = []
+    for index, raw in enumerate(content.get("episodes", [])):
+        where = f"{path.name} episode {raw.get('id', index)}"
+        missing = {
+            "id",
+            "object_id",
+            "q_start",
+            "q_target",
+            "T_world_cam_start",
+            "T_world_cam_target",
+        } - set(raw)
+        if missing:
+            raise EpisodeError(f"{where}: missing {sorted(missing)}")
+        if raw["object_id"] not in known_objects:
+            raise EpisodeError(
+                f"{where}: unknown object {raw['object_id']!r}; known: {known_objects}"
+            )
+        for key in ("q_start", "q_target"):
+            if len(raw[key]) != 7 or not np.isfinite(raw[key]).all():
+                raise EpisodeError(f"{where}: {key} must be 7 finite joint angles")
+        for key in ("T_world_cam_start", "T_world_cam_target"):
+            _check_transform(raw[key], f"{where}: {key}")
+        episodes.append(Episode(**{k: raw[k] for k in Episode.__dataclass_fields__}))
+    if not episodes:
+        raise EpisodeError(f"{path} holds no episodes")
+    return episodes, scene

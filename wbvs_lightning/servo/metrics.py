@@ -1,0 +1,34 @@
+"""Servo metrics: ADD (metres) and PCS_eps (share of episodes with ADD below eps)."""
+
+import numpy as np
+from torch import Tensor
+
+from ..geometry import geodesic_angle, transform_invert, transform_points
+
+
+def add_metric(
+    T_world_cam_final: Tensor, T_world_cam_target: Tensor, points_world: Tensor
+) -> Tensor:
+    """ADD ``(B,)``: mean distance between the object's ``(N, 3)`` world points seen from the final
+    and from the target camera, i.e. ``mean ||inv(T_final) x - inv(T_target) x||``."""
+    seen_final = transform_points(transform_invert(T_world_cam_final), points_world)
+    seen_target = transform_points(transform_invert(T_world_cam_target), points_world)
+    return (seen_final - seen_target).norm(dim=-1).mean(-1)
+
+
+def pose_errors(T_world_cam_final: Tensor, T_world_cam_target: Tensor) -> tuple[Tensor, Tensor]:
+    """Rotation (rad) and translation (m) errors ``(B,)`` between final and target cameras."""
+    rotation = geodesic_angle(T_world_cam_final[..., :3, :3], T_world_cam_target[..., :3, :3])
+    translation = (T_world_cam_final[..., :3, 3] - T_world_cam_target[..., :3, 3]).norm(dim=-1)
+    return rotation, translation
+
+
+def pcs(add: np.ndarray, eps: float | np.ndarray) -> np.ndarray | float:
+    """PCS_eps: the share of ``add`` values strictly below each ``eps`` (failed episodes carry
+    ``inf``, so they count as misses)."""
+    add = np.asarray(add, dtype=np.float64)
+    eps_array = np.atleast_1d(np.asarray(eps, dtype=np.float64))
+    shares = (
+        (add[None, :] < eps_array[:, None]).mean(axis=1) if len(add) else np.zeros(len(eps_array))
+    )
+    return float(shares[0]) if np.ndim(eps) == 0 else shares
