@@ -20,6 +20,8 @@ TOOLS = {
     "bench-data": "print rendered pairs per second, online and bank",
     "bench-train": "print training pairs per second: data only, model only, end to end",
     "report-training": "summarise runs/<name> and runs/init_<name> into results/training",
+    "servo": "closed-loop servo benchmark of a controller over an episodes file",
+    "make-episodes": "generate a seeded, reachable wide-baseline episodes file",
 }
 
 
@@ -65,9 +67,10 @@ class WBVSCLI(LightningCLI):
         parser.link_arguments("data.pair.centering", "model.init_args.centred")
 
 
-def lightning_cli(argv: list[str] | None = None, run: bool = True) -> WBVSCLI:
+def lightning_cli(argv: list[str] | dict | None = None, run: bool = True) -> WBVSCLI:
     """Build (and by default run) the LightningCLI on ``argv`` (``fit -c ...``; default
-    ``sys.argv``). With ``run=False`` ``argv`` has no subcommand and nothing is trained."""
+    ``sys.argv``; or a config dict). With ``run=False`` ``argv`` has no subcommand and nothing
+    is trained."""
     return WBVSCLI(
         model_class=RelativePoseModule,
         subclass_mode_model=True,
@@ -116,6 +119,63 @@ def report_training(argv: list[str]) -> None:
     print((args.out / "summary.md").read_text())
 
 
+def servo(argv: list[str]) -> None:
+    from .servo.controllers import CONTROLLERS
+
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning servo", description=TOOLS["servo"]
+    )
+    parser.add_argument("--controller", choices=CONTROLLERS, required=True)
+    parser.add_argument("--ckpt", default=None, help="checkpoint of a fit run (ours, rpr)")
+    parser.add_argument(
+        "--episodes", default="ycb6.json", help="episodes JSON (or a packaged name)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="default results/servo/<controller>_<episodes>"
+    )
+    parser.add_argument("--max-steps", type=int, default=8)
+    parser.add_argument("--asset-root", default=None)
+    args = parser.parse_args(argv)
+    from .servo.run import run_benchmark
+
+    out = args.out or Path("results/servo") / f"{args.controller}_{Path(args.episodes).stem}"
+    summary = run_benchmark(
+        args.controller, args.episodes, out, args.ckpt, args.asset_root, args.max_steps
+    )
+    print((out / "table.md").read_text())
+    print(f"wrote {out}/ (episodes.csv, summary.json, table.md, pcs.png, trajectories/)")
+    if summary["overall"]["episodes"] == 0:
+        sys.exit(1)
+
+
+def make_episodes(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning make-episodes", description=TOOLS["make-episodes"]
+    )
+    parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
+    parser.add_argument("--per-object", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("wbvs_lightning/servo/episodes/ycb6.json"))
+    parser.add_argument("--asset-root", default=None)
+    args = parser.parse_args(argv)
+    from .servo.episodes import generate_episodes, save_episodes
+    from .sim.assets import load_objects
+    from .sim.robot import PandaKinematics, RobotSceneConfig
+
+    assets = load_objects(args.objects, args.asset_root)
+    scene = RobotSceneConfig()
+    episodes = generate_episodes(
+        args.objects,
+        {a.object_id: a.center for a in assets},
+        args.per_object,
+        scene,
+        PandaKinematics(),
+        args.seed,
+    )
+    save_episodes(args.out, episodes, scene)
+    print(f"wrote {len(episodes)} episodes to {args.out}")
+
+
 def main(argv: list[str] | None = None) -> None:
     from_command_line = argv is None
     argv = sys.argv[1:] if argv is None else argv
@@ -125,6 +185,8 @@ def main(argv: list[str] | None = None) -> None:
         "bench-data": bench_data,
         "bench-train": bench_train,
         "report-training": report_training,
+        "servo": servo,
+        "make-episodes": make_episodes,
     }
     if argv and argv[0] in LIGHTNING_COMMANDS:
         lightning_cli(None if from_command_line else argv)
@@ -132,10 +194,10 @@ def main(argv: list[str] | None = None) -> None:
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in tools:
         lines = "\n".join(
             [
-                f"  {name:<12} LightningCLI: -c <config.yaml>, see --help"
+                f"  {name:<16} LightningCLI: -c <config.yaml>, see --help"
                 for name in LIGHTNING_COMMANDS
             ]
-            + [f"  {name:<12} {text}" for name, text in TOOLS.items()]
+            + [f"  {name:<16} {text}" for name, text in TOOLS.items()]
         )
         print(f"usage: python -m wbvs_lightning <command> [options]\n\ncommands:\n{lines}")
         sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)

@@ -141,3 +141,37 @@ def test_controller_checks():
         make_controller("pbvs")
     with pytest.raises(ValueError, match="needs --ckpt"):
         make_controller("ours")
+
+
+def test_servo_run_resumes_and_reports(tmp_path, episodes):
+    from wbvs_lightning.servo.report import read_results
+    from wbvs_lightning.servo.run import run_benchmark
+
+    path = tmp_path / "episodes.json"
+    save_episodes(path, episodes, RobotSceneConfig(image_size=48))
+    out = tmp_path / "run"
+    summary = run_benchmark("oracle", path, out, progress=False)
+    assert summary["overall"]["episodes"] == 3 and summary["overall"]["pcs_0.03"] == 1.0
+    assert {"episodes.csv", "summary.json", "table.md", "pcs.png"} <= {
+        p.name for p in out.iterdir()
+    }
+    assert len(list((out / "trajectories").glob("*.png"))) == 3
+    # an interrupted run: drop the last episode, run again, only it is redone
+    lines = (out / "episodes.csv").read_text().splitlines()
+    (out / "episodes.csv").write_text("\n".join(lines[:-1]) + "\n")
+    run_benchmark("oracle", path, out, progress=False)
+    assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
+
+
+def test_wrong_checkpoint_kind_is_refused(tmp_path):
+    from tests.test_cli import MAIN, TINY, run_args
+    from wbvs_lightning.cli import lightning_cli
+
+    lightning_cli(["fit", "-c", MAIN, "-c", TINY, *run_args(tmp_path)])
+    checkpoint = next((tmp_path / "runs").glob("*/version_0")) / "checkpoints" / "last.ckpt"
+    with pytest.raises(
+        ValueError, match="holds a EquivariantModule; controller rpr needs RPRModule"
+    ):
+        make_controller("rpr", checkpoint)
+    controller = make_controller("ours", checkpoint)
+    assert controller.pair.centering and controller.render.image_size == 32

@@ -1,5 +1,6 @@
 """Callbacks used during ``fit``."""
 
 from .curriculum import BaselineCurriculum
+from .servo_eval import ServoEvalCallback
 
-__all__ = ["BaselineCurriculum"]
+__all__ = ["BaselineCurriculum", "ServoEvalCallback"]

@@ -95,7 +95,14 @@ def load_model_from_run(checkpoint: str | Path):
         raise FileNotFoundError(
             f"{config} not found: pass a checkpoint inside a run folder made by fit"
         )
-    cli = lightning_cli(["-c", str(config), "--trainer.logger=false"], run=False)
+    import yaml
+
+    settings = yaml.safe_load(config.read_text())
+    for key in ("ckpt_path", "weights_only"):  # options of the fit subcommand, not of the model
+        settings.pop(key, None)
+    settings["trainer"]["logger"] = False
+    settings["trainer"]["callbacks"] = []
+    cli = lightning_cli(settings, run=False)
     state = torch.load(checkpoint, map_location="cpu", weights_only=False)
     cli.model.load_state_dict(state["state_dict"])
     return cli.model, cli.datamodule.render, cli.datamodule.pair

@@ -1,0 +1,69 @@
+"""Closed-loop servo evaluation during ``fit``: PCS and ADD on a small episode set."""
+
+import lightning as L
+import numpy as np
+
+from ..servo.metrics import pcs
+
+
+class ServoEvalCallback(L.Callback):
+    """Every ``every_n_epochs`` training epochs, servo the model being trained (as the ``ours``
+    or ``rpr`` controller) through the first ``max_episodes`` episodes of ``episodes`` whose
+    object the data trains on, and log ``val/pcs_0.03`` and ``val/add`` (mean ADD, metres)."""
+
+    def __init__(
+        self,
+        episodes: str = "ycb6.json",
+        every_n_epochs: int = 1,
+        max_episodes: int = 6,
+        max_steps: int = 5,
+        eps: float = 0.03,
+    ) -> None:
+        if every_n_epochs < 1 or max_episodes < 1:
+            raise ValueError("ServoEvalCallback needs every_n_epochs >= 1 and max_episodes >= 1")
+        self.episodes_file, self.every_n_epochs = episodes, every_n_epochs
+        self.max_episodes, self.max_steps, self.eps = max_episodes, max_steps, eps
+        self._setup = None
+
+    def _prepare(self, datamodule):
+        from ..servo.episodes import load_episodes
+        from ..sim.assets import available_objects, resolve_asset_root
+        from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
+
+        root = resolve_asset_root(datamodule.hparams.asset_root)
+        episodes, scene = load_episodes(self.episodes_file, available_objects(root))
+        episodes = [e for e in episodes if e.object_id in datamodule.object_ids]
+        if not episodes:
+            raise ValueError(f"{self.episodes_file} has no episode of {datamodule.object_ids}")
+        render = datamodule.render
+        scene = RobotSceneConfig(render.render_size, render.fov_deg, scene.object_position)
+        assets = {a.object_id: a for a in datamodule.assets}
+        chosen = episodes[: self.max_episodes]
+        scenes = {o: PandaScene(assets[o], scene) for o in {e.object_id for e in chosen}}
+        return chosen, scenes, assets, PandaKinematics()
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module) -> None:
+        if (trainer.current_epoch + 1) % self.every_n_epochs or trainer.sanity_checking:
+            return
+        from ..servo.controllers import LearnedController
+        from ..servo.loop import run_episode
+
+        datamodule = trainer.datamodule
+        if self._setup is None:
+            self._setup = self._prepare(datamodule)
+        episodes, scenes, assets, kinematics = self._setup
+        was_training = pl_module.training
+        controller = LearnedController(pl_module, datamodule.render, datamodule.pair, "training")
+        adds = [
+            run_episode(
+                e, assets[e.object_id], scenes[e.object_id], kinematics, controller, self.max_steps
+            ).add
+            for e in episodes
+        ]
+        pl_module.train(was_training)
+        pl_module.log_dict(
+            {
+                f"val/pcs_{self.eps}": float(pcs(np.array(adds), self.eps)),
+                "val/add": float(np.mean(adds)),
+            }
+        )
