@@ -21,6 +21,12 @@ trainer:
         save_last: true
         auto_insert_metric_name: false
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    - class_path: wbvs_lightning.callbacks.ServoEvalCallback
+      init_args:
+        episodes: ycb6.json
+        every_n_epochs: 2
+        max_episodes: 6
+        max_steps: 5
 model:
   class_path: wbvs_lightning.models.EquivariantModule
   init_args:
