@@ -22,6 +22,7 @@ TOOLS = {
     "report-training": "summarise runs/<name> and runs/init_<name> into results/training",
     "servo": "closed-loop servo benchmark of a controller over an episodes file",
     "make-episodes": "generate a seeded, reachable wide-baseline episodes file",
+    "report-servo": "compare servo runs: Table I markdown and a PCS plot of them all",
 }
 
 
@@ -176,6 +177,18 @@ def make_episodes(argv: list[str]) -> None:
     print(f"wrote {len(episodes)} episodes to {args.out}")
 
 
+def report_servo(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m wbvs_lightning report-servo", description=TOOLS["report-servo"]
+    )
+    parser.add_argument("runs", nargs="+", type=Path, help="servo run folders")
+    parser.add_argument("--out", type=Path, default=Path("results/servo"))
+    args = parser.parse_args(argv)
+    from .servo.report import compare_runs
+
+    print(compare_runs(args.runs, args.out))
+
+
 def main(argv: list[str] | None = None) -> None:
     from_command_line = argv is None
     argv = sys.argv[1:] if argv is None else argv
@@ -187,6 +200,7 @@ def main(argv: list[str] | None = None) -> None:
         "report-training": report_training,
         "servo": servo,
         "make-episodes": make_episodes,
+        "report-servo": report_servo,
     }
     if argv and argv[0] in LIGHTNING_COMMANDS:
         lightning_cli(None if from_command_line else argv)

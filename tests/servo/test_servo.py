@@ -144,7 +144,7 @@ def test_controller_checks():
 
 
 def test_servo_run_resumes_and_reports(tmp_path, episodes):
-    from wbvs_lightning.servo.report import read_results
+    from wbvs_lightning.servo.report import compare_runs, read_results
     from wbvs_lightning.servo.run import run_benchmark
 
     path = tmp_path / "episodes.json"
@@ -161,6 +161,8 @@ def test_servo_run_resumes_and_reports(tmp_path, episodes):
     (out / "episodes.csv").write_text("\n".join(lines[:-1]) + "\n")
     run_benchmark("oracle", path, out, progress=False)
     assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
+    table = compare_runs([out], tmp_path / "compare")
+    assert "| overall | 1.00 | 0.0000 |" in table and (tmp_path / "compare" / "pcs.png").is_file()
 
 
 def test_wrong_checkpoint_kind_is_refused(tmp_path):

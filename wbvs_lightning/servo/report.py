@@ -131,3 +131,33 @@ def save_strip(path: Path, result: EpisodeResult, frames: int = 4) -> None:
     strip = np.concatenate([v.rgb for v in chosen[:frames]], axis=1)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), cv2.cvtColor(strip, cv2.COLOR_RGB2BGR))
+
+
+def compare_runs(run_dirs: list[Path], out: Path, eps: float = 0.03) -> str:
+    """Table I: PCS_eps and mean ADD per object (rows) and controller run (columns), plus a
+    PCS-vs-tolerance plot of all runs; written to ``out/summary.md`` and ``out/pcs.png``."""
+    runs = {d.name: read_results(d / "episodes.csv") for d in run_dirs}
+    runs = {name: rows for name, rows in runs.items() if rows}
+    if not runs:
+        raise FileNotFoundError(f"no episodes.csv under {[str(d) for d in run_dirs]}")
+    summaries = {name: summarise(rows, eps) for name, rows in runs.items()}
+    objects = sorted({o for s in summaries.values() for o in s["per_object"]})
+    header = "| object | " + " | ".join(f"{n} PCS_{eps} | {n} ADD (m)" for n in runs) + " |"
+    lines = [header, "|---" * (1 + 2 * len(runs)) + "|"]
+    for name in [*objects, "overall"]:
+        cells = []
+        for summary in summaries.values():
+            block = summary["overall"] if name == "overall" else summary["per_object"].get(name)
+            cells += (
+                ["-", "-"]
+                if block is None
+                else [f"{block[f'pcs_{eps}']:.2f}", f"{block['add_mean']:.4f}"]
+            )
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    table = "\n".join(lines) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.md").write_text(table)
+    plot_pcs(
+        out / "pcs.png", {name: np.array([r["add"] for r in rows]) for name, rows in runs.items()}
+    )
+    return table
