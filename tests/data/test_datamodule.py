@@ -128,3 +128,8 @@ def test_bad_values_fail_before_work(tmp_path):
     blocker.write_text("")
     with pytest.raises(PermissionError, match="data.cache_dir"):
         datamodule(tmp_path, mode="bank", cache_dir=str(blocker / "cache"))
+
+
+def test_iterating_a_split_yields_its_length(tmp_path):
+    dataset = datamodule(tmp_path).dataset("val")
+    assert len(list(dataset)) == len(dataset) == 4

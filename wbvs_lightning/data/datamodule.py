@@ -43,6 +43,10 @@ class PairDataset(Dataset):
     def __len__(self) -> int:
         return self.length
 
+    def __iter__(self):
+        """The split's ``len`` pairs (``__getitem__`` alone would iterate forever)."""
+        return (self[index] for index in range(self.length))
+
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, int(index)])
         object_index = int(rng.integers(self.num_objects))
