@@ -13,7 +13,7 @@ import torch
 
 from ..geometry import intrinsics_from_fov, rotation_translation_to_transform
 from .assets import ObjectAsset
-from .scene import View, ensure_render_environment, opencv_to_sapien_pose
+from .scene import View, ensure_render_environment, opencv_to_sapien_pose, take_picture
 
 PANDA_ENV_VAR = "WBVS_PANDA_URDF"
 HAND_LINK = "panda_hand"
@@ -224,14 +224,7 @@ class PandaScene:
         """The wrist camera's view at joints ``q``: RGB, object mask, depth, OpenCV pose."""
         self.set_joints(q)
         self._scene.update_render()
-        self._camera.take_picture()
-        rgb = (np.clip(self._camera.get_picture("Color")[..., :3], 0, 1) * 255 + 0.5).astype(
-            np.uint8
-        )
-        segmentation = self._camera.get_picture("Segmentation")[..., 1]
-        depth = -self._camera.get_picture("Position")[..., 2]
-        mask = segmentation == self._object.per_scene_id
-        depth = np.where(segmentation == 0, 0.0, depth).astype(np.float32)
+        rgb, mask, depth, _ = take_picture(self._camera, self._object.per_scene_id)
         pose = self._camera.get_global_pose().to_transformation_matrix() @ _sapien_to_opencv()
         return View(rgb, mask, depth, pose.astype(np.float32))
 

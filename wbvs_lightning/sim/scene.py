@@ -132,6 +132,17 @@ def opencv_to_sapien_pose(T_world_cam: np.ndarray):
     return sapien.Pose(matrix)
 
 
+def take_picture(camera, object_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Render ``camera``: uint8 RGB, the mask of entity ``object_id``, depth along the optical
+    axis (0 on the background) and the background mask (nothing drawn there)."""
+    camera.take_picture()
+    rgb = np.clip(camera.get_picture("Color")[..., :3] * 255 + 0.5, 0, 255).astype(np.uint8)
+    segmentation = camera.get_picture("Segmentation")[..., 1]
+    background = segmentation == 0
+    depth = np.where(background, 0.0, -camera.get_picture("Position")[..., 2]).astype(np.float32)
+    return rgb, segmentation == object_id, depth, background
+
+
 _RENDER_SYSTEM_KEEPALIVE = []
 
 
@@ -230,16 +241,10 @@ class ObjectRenderer:
         self._place_occluders(object_index, T_world_cam, rng)
         self._camera.entity.set_pose(opencv_to_sapien_pose(T_world_cam))
         scene.update_render()
-        self._camera.take_picture()
-        rgba = self._camera.get_picture("Color")
-        segmentation = self._camera.get_picture("Segmentation")[..., 1]
-        position = self._camera.get_picture("Position")
-        entity_id = self._object_entities[object_index].per_scene_id
-        mask = segmentation == entity_id
-        background = segmentation == 0
-        rgb = np.clip(rgba[..., :3] * 255 + 0.5, 0, 255).astype(np.uint8)
+        rgb, mask, depth, background = take_picture(
+            self._camera, self._object_entities[object_index].per_scene_id
+        )
         rgb[background] = self._background(rng)[background]
-        depth = np.where(background, 0.0, -position[..., 2]).astype(np.float32)
         return View(rgb, mask, depth, np.asarray(T_world_cam, dtype=np.float32))
 
     def sample_view(self, object_index: int, rng: np.random.Generator, max_tries: int = 50) -> View:
