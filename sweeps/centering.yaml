@@ -18,8 +18,11 @@ trainer:
         monitor: val/rot_err_median
         mode: min
         filename: best
-        save_last: true
         auto_insert_metric_name: false
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint  # the latest weights, at every validation
+      init_args:
+        filename: last
+        enable_version_counter: false
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
     - class_path: wbvs_lightning.callbacks.ServoEvalCallback
       init_args:

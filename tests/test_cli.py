@@ -86,7 +86,8 @@ def test_fit_learns_on_a_fixed_batch():
 def test_resume_from_checkpoint(tmp_path):
     run = fit(tmp_path)
     last = run / "checkpoints" / "last.ckpt"
-    lightning_cli(
+    assert torch.load(last, weights_only=False)["global_step"] == 3
+    cli = lightning_cli(
         [
             "fit",
             "-c",
@@ -98,11 +99,7 @@ def test_resume_from_checkpoint(tmp_path):
             f"--ckpt_path={last}",
         ]
     )
-    resumed = torch.load(
-        next((tmp_path / "runs").glob("*/version_1")) / "checkpoints" / "last.ckpt",
-        weights_only=False,
-    )
-    assert resumed["global_step"] == 5
+    assert cli.trainer.global_step == 5  # 3 restored + 2 more
 
 
 class PoisonWeights(Callback):

@@ -78,7 +78,13 @@ class RelativePoseModule(L.LightningModule):
 
     def check_loss(self, loss: Tensor) -> None:
         if not torch.isfinite(loss) or loss.item() > self.max_loss:
-            last = getattr(self.trainer.checkpoint_callback, "last_model_path", "") or "none yet"
+            saved = {
+                path
+                for callback in self.trainer.checkpoint_callbacks
+                for path in (callback.best_model_path, callback.last_model_path)
+                if path
+            }
+            last = ", ".join(sorted(saved)) or "none yet"
             raise DivergenceError(
                 f"training loss is {loss.item():.4g} at step {self.global_step} (epoch "
                 f"{self.current_epoch}); stopped. Last good checkpoint: {last}. Lower the "
