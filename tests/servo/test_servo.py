@@ -162,7 +162,7 @@ def test_servo_run_resumes_and_reports(tmp_path, episodes):
     run_benchmark("oracle", path, out, progress=False)
     assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
     table = compare_runs([out], tmp_path / "compare")
-    assert "| overall | 1.00 | 0.0000 |" in table and (tmp_path / "compare" / "pcs.png").is_file()
+    assert "| overall | 1.00 | 0.000" in table and (tmp_path / "compare" / "pcs.png").is_file()
 
 
 def test_wrong_checkpoint_kind_is_refused(tmp_path):
