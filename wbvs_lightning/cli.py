@@ -193,15 +193,8 @@ def main(argv: list[str] | None = None) -> None:
     from_command_line = argv is None
     argv = sys.argv[1:] if argv is None else argv
     os.environ.setdefault("WANDB_MODE", "offline")
-    tools = {
-        "preview": preview,
-        "bench-data": bench_data,
-        "bench-train": bench_train,
-        "report-training": report_training,
-        "servo": servo,
-        "make-episodes": make_episodes,
-        "report-servo": report_servo,
-    }
+    # each tool in TOOLS is the function of the same name, with "-" written "_"
+    tools = {name: globals()[name.replace("-", "_")] for name in TOOLS}
     if argv and argv[0] in LIGHTNING_COMMANDS:
         lightning_cli(None if from_command_line else argv)
         return
