@@ -9,3 +9,8 @@ model:
   init_args:
     regressor:
       class_path: wbvs_lightning.nets.RelativePoseRegressor
+# As a sweep over seeds: python -m wbvs_lightning sweep sweeps/rpr.yaml
+sweep:
+  configs: [sweeps/centering.yaml, sweeps/rpr.yaml]
+  grid:
+    seed_everything: [0, 1, 2]

@@ -35,7 +35,12 @@ def test_every_sweep_instantiates(sweep, tmp_path):
     assert cli.model.image_size == cli.datamodule.image_size  # linked, not copied
     assert cli.model.centred == cli.datamodule.pair.centering
     first_comment = (sweep or Path(MAIN)).read_text().splitlines()[0]
-    assert first_comment.startswith("# python -m wbvs_lightning fit -c sweeps/centering.yaml")
+    assert first_comment.startswith(
+        (
+            "# python -m wbvs_lightning fit -c sweeps/centering.yaml",
+            "# python -m wbvs_lightning sweep",
+        )
+    )
 
 
 def fit(tmp_path: Path, *extra: str) -> Path:

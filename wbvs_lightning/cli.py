@@ -15,6 +15,13 @@ from .data.datamodule import DEFAULT_OBJECTS, PairDataModule
 from .models import RelativePoseModule
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
+CLI_KWARGS = {
+    "model_class": RelativePoseModule,
+    "subclass_mode_model": True,
+    "datamodule_class": PairDataModule,
+    # the data's EpochSampler shards across ranks itself; the MLP pose descent needs autograd
+    "trainer_defaults": {"use_distributed_sampler": False, "inference_mode": False},
+}
 TOOLS = {
     "preview": "save a contact sheet of raw and centred pairs",
     "bench-data": "print rendered pairs per second, online and bank",
@@ -23,13 +30,17 @@ TOOLS = {
     "servo": "closed-loop servo benchmark of a controller over an episodes file",
     "make-episodes": "generate a seeded, reachable wide-baseline episodes file",
     "report-servo": "compare servo runs: Table I markdown and a PCS plot of them all",
+    "sweep": "run a sweep file's grid of fits locally (or export it as a wandb sweep)",
+    "report-sweep": "copy sweep indexes into results/ablations and print their seed-mean tables",
 }
 
 
+def tool_parser(name: str) -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(prog=f"python -m wbvs_lightning {name}", description=TOOLS[name])
+
+
 def preview(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning preview", description=TOOLS["preview"]
-    )
+    parser = tool_parser("preview")
     parser.add_argument("--out", type=Path, default=Path("results/data_preview.png"))
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--asset-root", default=None)
@@ -46,9 +57,7 @@ def preview(argv: list[str]) -> None:
 
 
 def bench_data(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning bench-data", description=TOOLS["bench-data"]
-    )
+    parser = tool_parser("bench-data")
     parser.add_argument("--sizes", type=int, nargs="+", default=[224, 128])
     parser.add_argument("--objects", nargs="+", default=["003_cracker_box", "006_mustard_bottle"])
     parser.add_argument("--pairs", type=int, default=64)
@@ -66,6 +75,24 @@ class WBVSCLI(LightningCLI):
     def add_arguments_to_parser(self, parser) -> None:
         parser.link_arguments("data.render.image_size", "model.init_args.image_size")
         parser.link_arguments("data.pair.centering", "model.init_args.centred")
+        parser.add_argument(
+            "--sweep",
+            type=dict | None,
+            default=None,
+            help="the grid of python -m wbvs_lightning sweep <file>; fit ignores it",
+        )
+
+
+class ParseOnlyCLI(WBVSCLI):
+    """Parses a command line (without a subcommand) and builds nothing; its ``parser`` then
+    checks further command lines. Parse errors raise instead of exiting."""
+
+    def __init__(self, args: list[str]) -> None:
+        parser_kwargs = {"parser_mode": "omegaconf", "exit_on_error": False}
+        super().__init__(**CLI_KWARGS, parser_kwargs=parser_kwargs, args=args, run=False)
+
+    def instantiate_classes(self) -> None:
+        pass
 
 
 def lightning_cli(argv: list[str] | dict | None = None, run: bool = True) -> WBVSCLI:
@@ -73,22 +100,16 @@ def lightning_cli(argv: list[str] | dict | None = None, run: bool = True) -> WBV
     ``sys.argv``; or a config dict). With ``run=False`` ``argv`` has no subcommand and nothing
     is trained."""
     return WBVSCLI(
-        model_class=RelativePoseModule,
-        subclass_mode_model=True,
-        datamodule_class=PairDataModule,
+        **CLI_KWARGS,
         parser_kwargs={"parser_mode": "omegaconf"},
         save_config_kwargs={"overwrite": True},
-        # the data's EpochSampler shards across ranks itself; the MLP pose descent needs autograd
-        trainer_defaults={"use_distributed_sampler": False, "inference_mode": False},
         args=argv,
         run=run,
     )
 
 
 def bench_train(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning bench-train", description=TOOLS["bench-train"]
-    )
+    parser = tool_parser("bench-train")
     parser.add_argument(
         "-c", "--config", action="append", required=True, help="LightningCLI config(s)"
     )
@@ -107,9 +128,7 @@ def bench_train(argv: list[str]) -> None:
 
 
 def report_training(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning report-training", description=TOOLS["report-training"]
-    )
+    parser = tool_parser("report-training")
     parser.add_argument("names", nargs="+", help="logger names of the runs")
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
     parser.add_argument("--out", type=Path, default=Path("results/training"))
@@ -123,9 +142,7 @@ def report_training(argv: list[str]) -> None:
 def servo(argv: list[str]) -> None:
     from .servo.controllers import CONTROLLERS
 
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning servo", description=TOOLS["servo"]
-    )
+    parser = tool_parser("servo")
     parser.add_argument("--controller", choices=CONTROLLERS, required=True)
     parser.add_argument("--ckpt", default=None, help="checkpoint of a fit run (ours, rpr)")
     parser.add_argument(
@@ -150,9 +167,7 @@ def servo(argv: list[str]) -> None:
 
 
 def make_episodes(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning make-episodes", description=TOOLS["make-episodes"]
-    )
+    parser = tool_parser("make-episodes")
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--per-object", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
@@ -178,15 +193,78 @@ def make_episodes(argv: list[str]) -> None:
 
 
 def report_servo(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m wbvs_lightning report-servo", description=TOOLS["report-servo"]
-    )
+    parser = tool_parser("report-servo")
     parser.add_argument("runs", nargs="+", type=Path, help="servo run folders")
     parser.add_argument("--out", type=Path, default=Path("results/servo"))
     args = parser.parse_args(argv)
     from .servo.report import compare_runs
 
     print(compare_runs(args.runs, args.out))
+
+
+def sweep(argv: list[str]) -> None:
+    parser = tool_parser("sweep")
+    parser.add_argument("file", type=Path, help="a YAML in sweeps/ with a top-level sweep: key")
+    parser.add_argument(
+        "-c", "--config", action="append", default=[], help="config appended to every point"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="replace a grid key's values (VALUE a YAML list or scalar) or set a key everywhere",
+    )
+    parser.add_argument("--out", type=Path, default=Path("runs/sweeps"))
+    parser.add_argument("--jobs", type=int, default=1, help="points run at the same time")
+    parser.add_argument("--dry-run", action="store_true", help="check and print, run nothing")
+    parser.add_argument(
+        "--wandb-export", type=Path, default=None, help="write a wandb sweep YAML, run nothing"
+    )
+    args = parser.parse_args(argv)
+    import yaml
+
+    from .sweep import SweepError, check_command_lines, load_sweep, run_sweep, wandb_definition
+
+    try:
+        definition = load_sweep(args.file, args.config, args.set)
+        if args.jobs < 1:
+            raise SweepError(f"--jobs={args.jobs} must be >= 1")
+        if args.wandb_export:
+            check_command_lines(definition, args.out)
+            args.wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
+            print(f"wrote {args.wandb_export}: wandb sweep {args.wandb_export}, then wandb agent")
+            return
+        if args.dry_run:
+            check_command_lines(definition, args.out)
+            for point in definition.points():
+                print(f"{point.name}: fit {' '.join(definition.fit_args(point))}")
+            return
+
+        def report(row: dict) -> None:
+            median = row.get("rot_err_median", float("nan"))
+            print(f"[{row['status']}] {row['point']} val median {median:.1f} deg {row['error']}")
+
+        rows = run_sweep(definition, args.out, args.jobs, on_point=report)
+    except SweepError as error:
+        sys.exit(f"error: {error}")
+    failed = [row["point"] for row in rows if row["status"] != "finished"]
+    print(f"index: {args.out / definition.name}/index.csv ({len(rows) - len(failed)} finished)")
+    if failed:
+        sys.exit(f"not finished: {', '.join(failed)} (run the same command again to resume)")
+
+
+def report_sweep(argv: list[str]) -> None:
+    parser = tool_parser("report-sweep")
+    parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders (with index.csv)")
+    parser.add_argument("--out", type=Path, default=Path("results/ablations"))
+    args = parser.parse_args(argv)
+    from .analysis import copy_sweep_index, sweep_table
+
+    for folder in args.sweeps:
+        copied = copy_sweep_index(folder, args.out)
+        print(f"## {folder.name} ({copied})\n")
+        print(sweep_table(copied).to_markdown(floatfmt=".2f") + "\n")
 
 
 def main(argv: list[str] | None = None) -> None:

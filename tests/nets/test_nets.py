@@ -10,6 +10,7 @@ from wbvs_lightning.geometry import (
     random_rotation,
     transform_to_pose7,
 )
+from wbvs_lightning.inference import procrustes
 from wbvs_lightning.nets import (
     FeatureExtractor,
     GroupTransformer,
@@ -91,6 +92,22 @@ def test_group_transformer_is_an_action_with_orthonormal_frames():
     assert torch.allclose(distance, math.sqrt(8 / 3) * torch.sin(angle / 2), atol=1e-5)
     with pytest.raises(ValueError, match="multiple of 3"):
         GroupTransformer(feature_dim=128)
+
+
+def test_group_transformer_with_free_centroid_translates_only_the_centroid():
+    h = GroupTransformer(feature_dim=12, free_centroid=True)
+    f = h.embed(torch.randn(6, 12) + 5.0)
+    points = h.as_points(f)
+    centroid = points.mean(1, keepdim=True)
+    shape = points - centroid
+    gram = shape.transpose(1, 2) @ shape
+    assert torch.allclose(gram, torch.eye(3).expand(6, 3, 3) / 3, atol=1e-5)
+    assert centroid.norm(dim=-1).min() > 1.0  # left free, not normalised away
+    pose = random_poses(6, 3, 0.3)
+    moved = h.as_points(h.embed(h(f, pose)))  # re-embedding an image of the action changes nothing
+    assert torch.allclose(moved, h.as_points(h(f, pose)), atol=1e-4)
+    recovered = procrustes(points, h.as_points(h(f, pose)), with_translation=True)
+    assert torch.allclose(pose7_to_transform(recovered), pose7_to_transform(pose), atol=1e-4)
 
 
 def test_rpr_outputs_a_canonical_unit_quaternion():

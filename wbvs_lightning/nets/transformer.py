@@ -51,9 +51,16 @@ class GroupTransformer(FeatureTransformer):
     and scales them so ``F^T F = I / 3`` and ``||F|| = 1``: without it the features collapse to
     rank 1. Under that constraint ``||h(F, p) - F|| = sqrt(8/3) sin(angle / 2)`` for every ``F``,
     so the paper's geodesic loss is constant: the constraint replaces it.
+
+    Orthonormal columns cannot be translated (``F - t^T`` is no longer orthonormal), so for
+    uncentred views, where ``p`` has a translation, set ``free_centroid``: the points' centroid
+    is then left free (it learns a point fixed to the object, in camera coordinates) and only
+    the centred points are orthonormalised, so a translation moves the centroid alone.
     """
 
-    def __init__(self, feature_dim: int, orthonormalize: bool = True) -> None:
+    def __init__(
+        self, feature_dim: int, orthonormalize: bool = True, free_centroid: bool = False
+    ) -> None:
         super().__init__()
         if feature_dim < 3 or feature_dim % 3:
             raise ValueError(
@@ -62,12 +69,15 @@ class GroupTransformer(FeatureTransformer):
         self.feature_dim = feature_dim
         self.points = feature_dim // 3
         self.orthonormalize = orthonormalize
+        self.free_centroid = free_centroid
 
     def as_points(self, features: Tensor) -> Tensor:
         return features.reshape(features.shape[0], self.points, 3)
 
     def embed(self, raw: Tensor) -> Tensor:
         points = self.as_points(raw)
+        centroid = points.mean(1, keepdim=True) if self.free_centroid else 0.0
+        points = points - centroid
         if self.orthonormalize:
             q, r = torch.linalg.qr(points)
             # fix QR's sign ambiguity so the frame varies smoothly with the input
@@ -75,7 +85,7 @@ class GroupTransformer(FeatureTransformer):
             points = q * torch.where(signs == 0, 1.0, signs)[:, None, :] / 3**0.5
         else:
             points = points / points.flatten(1).norm(dim=-1).clamp_min(1e-8)[:, None, None]
-        return points.flatten(1)
+        return (points + centroid).flatten(1)
 
     def forward(self, features: Tensor, pose: Tensor) -> Tensor:
         rotation = quaternion_to_matrix(pose[:, 3:])

@@ -1,0 +1,8 @@
+# python -m wbvs_lightning sweep sweeps/lambda.yaml
+# The paper's lambda ablation (MLP h, L = L_equi + lambda L_geo): lambda 0 leaves the trivial
+# solution open (constant features; train/feature_std in the index shows the collapse).
+sweep:
+  configs: [sweeps/centering.yaml]
+  grid:
+    model.init_args.lambda_geo: [0.0, 0.1, 1.0, 10.0]
+    seed_everything: [0, 1, 2]

@@ -1,0 +1,129 @@
+"""Tables and figures from ``results/`` alone (the notebook's back end): the servo Table I and
+Table II equivalents, the ablation sweeps averaged over seeds and PCS-vs-tolerance curves.
+
+Layout read: ``results/servo/<run>/episodes.csv`` (``python -m wbvs_lightning servo``) and
+``results/ablations/<sweep>.csv`` (``python -m wbvs_lightning report-sweep``).
+"""
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .servo.metrics import pcs
+from .servo.report import TOLERANCES, read_results
+from .sweep import INDEX_COLUMNS, SEED_KEY
+
+RESULTS_ENV = "WBVS_RESULTS"
+
+
+def results_dir() -> Path:
+    """``$WBVS_RESULTS`` if set, else ``results/`` of this repository."""
+    return Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[1] / "results")
+
+
+def markdown_table(frame: pd.DataFrame, digits: int = 4) -> str:
+    """A GitHub markdown table of a frame with its index as the first column; floats to
+    ``digits`` significant digits."""
+
+    def cell(value) -> str:
+        if isinstance(value, float):
+            return "-" if math.isnan(value) else f"{value:.{digits}g}"
+        return str(value)
+
+    index_name = ", ".join(str(n) for n in frame.index.names if n is not None)
+    header = [index_name, *map(str, frame.columns)]
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    for name, row in frame.astype(object).iterrows():
+        label = ", ".join(map(str, name)) if isinstance(name, tuple) else str(name)
+        lines.append("| " + " | ".join([label, *map(cell, row.tolist())]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def servo_episodes(results: Path, run: str) -> pd.DataFrame:
+    path = results / "servo" / run / "episodes.csv"
+    rows = read_results(path)
+    if not rows:
+        raise FileNotFoundError(
+            f"{path} not found or empty: run python -m wbvs_lightning servo --out {path.parent}"
+        )
+    return pd.DataFrame(rows)
+
+
+def servo_table(results: Path, runs: dict[str, str], eps: float = 0.03) -> pd.DataFrame:
+    """Table I: per object (and overall) PCS_eps and mean ADD (cm) of each labelled servo run
+    (``{"IBVS": "ibvs_ycb6", ...}``)."""
+    columns = {}
+    for label, run in runs.items():
+        episodes = servo_episodes(results, run)
+        grouped = episodes.groupby("object_id")["add"]
+        pcs_column = grouped.apply(lambda add: float(pcs(add.to_numpy(), eps)))
+        add_column = grouped.mean() * 100
+        pcs_column["overall"] = float(pcs(episodes["add"].to_numpy(), eps))
+        add_column["overall"] = episodes["add"].mean() * 100
+        columns[f"{label} PCS_{eps:g}"] = pcs_column
+        columns[f"{label} ADD (cm)"] = add_column
+    table = pd.DataFrame(columns)
+    table.index.name = "object"
+    return table
+
+
+def centering_table(results: Path, centred: str, uncentred: str) -> pd.DataFrame:
+    """Table II: mean ADD (cm) per object without and with object centering, and the
+    reduction (share of the uncentred ADD removed by centering, %)."""
+    table = pd.DataFrame(
+        {
+            "ADD w/o centering (cm)": servo_table(results, {"w/o": uncentred})["w/o ADD (cm)"],
+            "ADD with centering (cm)": servo_table(results, {"with": centred})["with ADD (cm)"],
+        }
+    )
+    without, with_ = table.iloc[:, 0], table.iloc[:, 1]
+    table["reduction (%)"] = (without - with_) / without * 100
+    return table
+
+
+def pcs_curves(results: Path, runs: dict[str, str]) -> dict[str, np.ndarray]:
+    """PCS at each ADD tolerance of ``servo.report.TOLERANCES`` (0-10 cm), per labelled run."""
+    return {
+        label: pcs(servo_episodes(results, run)["add"].to_numpy(), TOLERANCES)
+        for label, run in runs.items()
+    }
+
+
+def copy_sweep_index(sweep_folder: Path, out: Path) -> Path:
+    """Copy a sweep's ``index.csv`` to ``out/<sweep>.csv`` without its machine-local run paths."""
+    source = sweep_folder / "index.csv"
+    if not source.is_file():
+        raise FileNotFoundError(f"{source} not found: run python -m wbvs_lightning sweep first")
+    index = pd.read_csv(source).drop(columns=["run_dir"], errors="ignore")
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / f"{sweep_folder.name}.csv"
+    index.to_csv(target, index=False)
+    return target
+
+
+def sweep_table(index_csv: Path) -> pd.DataFrame:
+    """One row per value of what the sweep varies, seeds pooled: seeds finished, mean and std
+    over seeds of the final val median rotation error, its identity baseline and the final
+    training feature spread."""
+    index = pd.read_csv(index_csv)
+    grid = [c for c in index.columns if c not in INDEX_COLUMNS and c != SEED_KEY]
+    keys = [c for c in grid if index[c].nunique() > 1] or grid[:1]  # what the sweep varies
+    if not keys:  # a sweep over seeds alone
+        index = index.assign(run="all")
+        keys = ["run"]
+    points = index.groupby(keys, sort=False).size()
+    finished = index[index["status"] == "finished"].groupby(keys, sort=False)
+    table = pd.DataFrame(index=points.index)
+    table["seeds"] = finished.size().reindex(points.index).fillna(0).astype(int)
+    table["not finished"] = points - table["seeds"]
+    if "step" in index:
+        table["steps"] = finished["step"].max()
+    for metric in ("rot_err_median", "identity_err_median", "feature_std"):
+        if metric in index:
+            table[f"{metric} mean"] = finished[metric].mean()
+    if "rot_err_median" in index:
+        table["rot_err_median std"] = finished["rot_err_median"].std()
+    return table
