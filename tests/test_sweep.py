@@ -121,7 +121,7 @@ def test_every_generated_command_line_parses(path, tmp_path):
         assert "WandbLogger" in config["trainer"]["logger"]["class_path"]
 
 
-def test_a_sweep_runs_skips_finished_points_resumes_and_records_a_crash(tmp_path):
+def test_a_sweep_runs_skips_finished_points_resumes_and_records_a_crash(tmp_path, capsys):
     """Point 1 diverges on purpose (max_loss below any loss), point 2 trains; the crash is in
     the index and the rest of the sweep went on."""
     grid = {"model.init_args.max_loss": [1e-9, 1e4]}
@@ -159,6 +159,12 @@ def test_a_sweep_runs_skips_finished_points_resumes_and_records_a_crash(tmp_path
     narrowed = load_sweep(path, overrides=[cache, "model.init_args.max_loss=10000.0"])
     run_sweep(narrowed, out)  # a narrower launch keeps the other points in the index
     assert len(json.loads((out / "my_sweep" / "index.json").read_text())) == 2
+
+    main(["report-sweep", str(out / "my_sweep"), "--out", str(tmp_path / "ablations")])
+    table = capsys.readouterr().out
+    assert "| max_loss | seeds | not finished |" in table and "| 1e-09 | 0 | 1 |" in table
+    copied = (tmp_path / "ablations" / "my_sweep.csv").read_text()
+    assert "run_dir" not in copied and "DivergenceError" in copied
 
     with pytest.raises(SweepError, match="other arguments"):  # never overwrite a finished run
         run_sweep(load_sweep(path, overrides=[cache, "trainer.max_steps=4"]), out)

@@ -63,8 +63,8 @@ def servo_table(results: Path, runs: dict[str, str], eps: float = 0.03) -> pd.Da
         add_column = grouped.mean() * 100
         pcs_column["overall"] = float(pcs(episodes["add"].to_numpy(), eps))
         add_column["overall"] = episodes["add"].mean() * 100
-        columns[f"{label} PCS_{eps:g}"] = pcs_column
-        columns[f"{label} ADD (cm)"] = add_column
+        columns[f"{label} PCS_{eps:g}"] = pcs_column.round(2)
+        columns[f"{label} ADD (cm)"] = add_column.round(2)
     table = pd.DataFrame(columns)
     table.index.name = "object"
     return table
@@ -80,7 +80,7 @@ def centering_table(results: Path, centred: str, uncentred: str) -> pd.DataFrame
         }
     )
     without, with_ = table.iloc[:, 0], table.iloc[:, 1]
-    table["reduction (%)"] = (without - with_) / without * 100
+    table["reduction (%)"] = ((without - with_) / without * 100).round(1)
     return table
 
 
@@ -126,4 +126,4 @@ def sweep_table(index_csv: Path) -> pd.DataFrame:
             table[f"{metric} mean"] = finished[metric].mean()
     if "rot_err_median" in index:
         table["rot_err_median std"] = finished["rot_err_median"].std()
-    return table
+    return table.round({c: 1 for c in table.columns if c.startswith(("rot_err", "identity"))})

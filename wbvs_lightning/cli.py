@@ -152,13 +152,20 @@ def servo(argv: list[str]) -> None:
         "--out", type=Path, default=None, help="default results/servo/<controller>_<episodes>"
     )
     parser.add_argument("--max-steps", type=int, default=8)
+    parser.add_argument("--objects", nargs="+", default=None, help="only these objects' episodes")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
     from .servo.run import run_benchmark
 
     out = args.out or Path("results/servo") / f"{args.controller}_{Path(args.episodes).stem}"
     summary = run_benchmark(
-        args.controller, args.episodes, out, args.ckpt, args.asset_root, args.max_steps
+        args.controller,
+        args.episodes,
+        out,
+        args.ckpt,
+        args.asset_root,
+        args.max_steps,
+        objects=args.objects,
     )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (episodes.csv, summary.json, table.md, pcs.png, trajectories/)")
@@ -233,7 +240,10 @@ def sweep(argv: list[str]) -> None:
         if args.wandb_export:
             check_command_lines(definition, args.out)
             args.wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
-            print(f"wrote {args.wandb_export}: wandb sweep {args.wandb_export}, then wandb agent")
+            print(
+                f"wrote {args.wandb_export}; start it with `wandb sweep {args.wandb_export}` and "
+                "run `wandb agent <sweep id>` from the repository root of each machine"
+            )
             return
         if args.dry_run:
             check_command_lines(definition, args.out)
@@ -259,12 +269,11 @@ def report_sweep(argv: list[str]) -> None:
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders (with index.csv)")
     parser.add_argument("--out", type=Path, default=Path("results/ablations"))
     args = parser.parse_args(argv)
-    from .analysis import copy_sweep_index, sweep_table
+    from .analysis import copy_sweep_index, markdown_table, sweep_table
 
     for folder in args.sweeps:
         copied = copy_sweep_index(folder, args.out)
-        print(f"## {folder.name} ({copied})\n")
-        print(sweep_table(copied).to_markdown(floatfmt=".2f") + "\n")
+        print(f"## {folder.name} ({copied})\n\n{markdown_table(sweep_table(copied))}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -163,6 +163,11 @@ def test_servo_run_resumes_and_reports(tmp_path, episodes):
     assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
     table = compare_runs([out], tmp_path / "compare")
     assert "| overall | 1.00 | 0.000" in table and (tmp_path / "compare" / "pcs.png").is_file()
+    one = episodes[0].object_id
+    subset = run_benchmark("oracle", path, tmp_path / "subset", progress=False, objects=[one])
+    assert list(subset["per_object"]) == [one]
+    with pytest.raises(ValueError, match="no episode of the objects"):
+        run_benchmark("oracle", path, tmp_path / "none", progress=False, objects=["nothing"])
 
 
 def test_wrong_checkpoint_kind_is_refused(tmp_path):

@@ -22,13 +22,19 @@ def run_benchmark(
     max_steps: int = 8,
     strips: int = 3,
     progress: bool = True,
+    objects: list[str] | None = None,
 ) -> dict:
-    """Run every episode not yet in ``out/episodes.csv``; rewrite the reports at the end."""
+    """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv``; rewrite
+    the reports at the end."""
     from ..sim.assets import available_objects, resolve_asset_root
 
     episodes, scene_config = load_episodes(
         episodes_file, available_objects(resolve_asset_root(asset_root))
     )
+    if objects:
+        episodes = [e for e in episodes if e.object_id in objects]
+        if not episodes:
+            raise ValueError(f"{episodes_file} has no episode of the objects {objects}")
     controller = make_controller(
         controller_kind, checkpoint, scene_config.K.numpy()
     )  # checks first
