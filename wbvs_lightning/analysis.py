@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from .servo.metrics import pcs
-from .servo.report import TOLERANCES, read_results
+from .servo.report import TOLERANCES, read_results, summarise
 from .sweep import INDEX_COLUMNS, SEED_KEY
 
 RESULTS_ENV = "WBVS_RESULTS"
@@ -42,29 +42,26 @@ def markdown_table(frame: pd.DataFrame, digits: int = 4) -> str:
     return "\n".join(lines) + "\n"
 
 
-def servo_episodes(results: Path, run: str) -> pd.DataFrame:
+def servo_episodes(results: Path, run: str) -> list[dict]:
+    """The episode rows of ``results/servo/<run>/episodes.csv``."""
     path = results / "servo" / run / "episodes.csv"
     rows = read_results(path)
     if not rows:
         raise FileNotFoundError(
             f"{path} not found or empty: run python -m wbvs_lightning servo --out {path.parent}"
         )
-    return pd.DataFrame(rows)
+    return rows
 
 
 def servo_table(results: Path, runs: dict[str, str], eps: float = 0.03) -> pd.DataFrame:
     """Table I: per object (and overall) PCS_eps and mean ADD (cm) of each labelled servo run
-    (``{"IBVS": "ibvs_ycb6", ...}``)."""
+    (``{"IBVS": "ibvs_ycb6", ...}``), from ``servo.report.summarise``."""
     columns = {}
     for label, run in runs.items():
-        episodes = servo_episodes(results, run)
-        grouped = episodes.groupby("object_id")["add"]
-        pcs_column = grouped.apply(lambda add: float(pcs(add.to_numpy(), eps)))
-        add_column = grouped.mean() * 100
-        pcs_column["overall"] = float(pcs(episodes["add"].to_numpy(), eps))
-        add_column["overall"] = episodes["add"].mean() * 100
-        columns[f"{label} PCS_{eps:g}"] = pcs_column.round(2)
-        columns[f"{label} ADD (cm)"] = add_column.round(2)
+        summary = summarise(servo_episodes(results, run), eps)
+        blocks = {**summary["per_object"], "overall": summary["overall"]}
+        columns[f"{label} PCS_{eps:g}"] = {o: round(b[f"pcs_{eps}"], 2) for o, b in blocks.items()}
+        columns[f"{label} ADD (cm)"] = {o: round(b["add_mean"] * 100, 2) for o, b in blocks.items()}
     table = pd.DataFrame(columns)
     table.index.name = "object"
     return table
@@ -87,7 +84,7 @@ def centering_table(results: Path, centred: str, uncentred: str) -> pd.DataFrame
 def pcs_curves(results: Path, runs: dict[str, str]) -> dict[str, np.ndarray]:
     """PCS at each ADD tolerance of ``servo.report.TOLERANCES`` (0-10 cm), per labelled run."""
     return {
-        label: pcs(servo_episodes(results, run)["add"].to_numpy(), TOLERANCES)
+        label: pcs(np.array([row["add"] for row in servo_episodes(results, run)]), TOLERANCES)
         for label, run in runs.items()
     }
 

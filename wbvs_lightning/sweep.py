@@ -80,6 +80,9 @@ class Sweep:
             points.append(Point(values, name))
         return points
 
+    def run_dir(self, out: Path, point: Point) -> Path:
+        return out / self.name / point.name
+
     def fit_args(self, point: Point) -> list[str]:
         """The ``fit`` arguments of a point, without the run folder: configs, then the fixed
         overrides, then the point's values."""
@@ -251,7 +254,7 @@ def run_point(
 ) -> dict:
     """Run (or resume, or skip) one point; returns its index row. Never raises for a crash of
     the run itself: that is recorded as ``status: failed`` with the end of its log."""
-    run_dir = out / sweep.name / point.name
+    run_dir = sweep.run_dir(out, point)
     fit_args = sweep.fit_args(point)
     state = read_point_state(run_dir)
     if state.get("status") == "finished":
@@ -324,17 +327,16 @@ def run_sweep(
     each point, so it is current even if the sweep is stopped."""
     check_command_lines(sweep, out)
     points = sweep.points()
-    for point in points:
-        state = read_point_state(out / sweep.name / point.name)
-        if state and state.get("fit_args") != sweep.fit_args(point):
-            raise SweepError(
-                f"{out / sweep.name / point.name} holds a run with other arguments "
-                f"({' '.join(state.get('fit_args', []))}); pass another --out to keep it"
-            )
     rows = {}
     for point in points:
-        run_dir = out / sweep.name / point.name
-        rows[point.name] = index_row(sweep, point, run_dir, read_point_state(run_dir))
+        run_dir = sweep.run_dir(out, point)
+        state = read_point_state(run_dir)
+        if state and state.get("fit_args") != sweep.fit_args(point):
+            raise SweepError(
+                f"{run_dir} holds a run with other arguments "
+                f"({' '.join(state.get('fit_args', []))}); pass another --out to keep it"
+            )
+        rows[point.name] = index_row(sweep, point, run_dir, state)
     lock = threading.Lock()
     stop = threading.Event()
     threads = max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None

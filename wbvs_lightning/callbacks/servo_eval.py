@@ -28,15 +28,14 @@ class ServoEvalCallback(L.Callback):
     def _prepare(self, datamodule):
         from ..servo.episodes import load_episodes
         from ..sim.assets import available_objects, resolve_asset_root
-        from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
+        from ..sim.robot import PandaKinematics, PandaScene
 
         root = resolve_asset_root(datamodule.hparams.asset_root)
         episodes, scene = load_episodes(self.episodes_file, available_objects(root))
         episodes = [e for e in episodes if e.object_id in datamodule.object_ids]
         if not episodes:
             raise ValueError(f"{self.episodes_file} has no episode of {datamodule.object_ids}")
-        render = datamodule.render
-        scene = RobotSceneConfig(render.render_size, render.fov_deg, scene.object_position)
+        scene = scene.rendered_as(datamodule.render)
         assets = {a.object_id: a for a in datamodule.assets}
         chosen = episodes[: self.max_episodes]
         scenes = {o: PandaScene(assets[o], scene) for o in {e.object_id for e in chosen}}

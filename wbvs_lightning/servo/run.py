@@ -6,7 +6,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..sim.assets import load_objects
-from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
+from ..sim.robot import PandaKinematics, PandaScene
 from .controllers import LearnedController, make_controller
 from .episodes import load_episodes
 from .loop import run_episode
@@ -38,12 +38,8 @@ def run_benchmark(
     controller = make_controller(
         controller_kind, checkpoint, scene_config.K.numpy()
     )  # checks first
-    if isinstance(
-        controller, LearnedController
-    ):  # the wrist camera renders as the model was trained
-        scene_config = RobotSceneConfig(
-            controller.render.render_size, controller.render.fov_deg, scene_config.object_position
-        )
+    if isinstance(controller, LearnedController):
+        scene_config = scene_config.rendered_as(controller.render)
     kinematics = PandaKinematics()
     assets = {
         a.object_id: a for a in load_objects(sorted({e.object_id for e in episodes}), asset_root)

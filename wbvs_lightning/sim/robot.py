@@ -5,7 +5,7 @@ robot base frame, which is the world frame here (base at the origin, z up, table
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -146,6 +146,11 @@ class RobotSceneConfig:
     @property
     def K(self) -> torch.Tensor:
         return intrinsics_from_fov(math.radians(self.fov_deg), self.image_size, self.image_size)
+
+    def rendered_as(self, render) -> "RobotSceneConfig":
+        """The same scene with the wrist camera rendering as ``render`` (a ``RenderConfig``)
+        does, so a learned controller sees images like those it was trained on."""
+        return replace(self, image_size=render.render_size, fov_deg=render.fov_deg)
 
 
 class PandaScene:
