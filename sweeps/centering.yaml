@@ -1,9 +1,11 @@
 # python -m wbvs_lightning fit -c sweeps/centering.yaml
-# The main job: the paper's method (ResNet18 f + MLP h, L_equi + lambda L_geo) on object-centred
-# views, sized for a 2-core CPU (about 15 min). GPU scale: add -c sweeps/gpu.yaml.
+# The main job: the paper's method (ResNet18 f + MLP h, L_equi + lambda L_geo) on segmented,
+# object-centred views filling 0.7 of the frame, trained on every same-object pair of each
+# batch, sized for a 2-core CPU (about 30 min). Group h: add -c sweeps/transformer.yaml;
+# GPU scale: add -c sweeps/gpu.yaml.
 seed_everything: 0
 trainer:
-  max_steps: 800
+  max_steps: 1400
   val_check_interval: 200
   check_val_every_n_epoch: null
   log_every_n_steps: 25
@@ -41,6 +43,7 @@ model:
     transformer:
       class_path: wbvs_lightning.nets.MLPTransformer
     lambda_geo: 1.0
+    batch_pairs: true
     geo_scale: 1.0
     optimizer:
       class_path: torch.optim.AdamW
@@ -55,8 +58,9 @@ data:
     image_size: 64
   pair:
     centering: true
-    object_size: 0.5
-  views_per_object: 400
+    object_size: 0.7
+    mask_background: true
+  views_per_object: 2000
   eval_views_per_object: 60
   train_pairs: 4000
   val_pairs: 384

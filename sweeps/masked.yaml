@@ -1,10 +1,8 @@
-# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/transformer.yaml -c sweeps/masked.yaml
-# Group transformer on segmented views, as the paper feeds them: everything but the visible
-# object (background and occluders) is black.
-trainer:
-  logger:
-    init_args:
-      name: group_masked
-data:
-  pair:
-    mask_background: true
+# python -m wbvs_lightning sweep sweeps/masked.yaml
+# Segmented input (the default, as the paper feeds it: background and occluders black) against
+# raw views with their background and occluders, for the group h.
+sweep:
+  configs: [sweeps/centering.yaml, sweeps/transformer.yaml]
+  grid:
+    data.pair.mask_background: [true, false]
+    seed_everything: [0, 1, 2]

@@ -1,10 +1,8 @@
-# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/transformer.yaml -c sweeps/object_size.yaml
-# Group transformer on centred views that fill the frame: the centering zoom s makes the
-# object's sqrt(area) 0.7 of the image side instead of 0.5.
-trainer:
-  logger:
-    init_args:
-      name: group_object_size_0.7
-data:
-  pair:
-    object_size: 0.7
+# python -m wbvs_lightning sweep sweeps/object_size.yaml
+# The centering zoom s: the object's sqrt(area) as a share of the image side, 0.7 (the default)
+# against 0.5, for the group h.
+sweep:
+  configs: [sweeps/centering.yaml, sweeps/transformer.yaml]
+  grid:
+    data.pair.object_size: [0.5, 0.7]
+    seed_everything: [0, 1, 2]

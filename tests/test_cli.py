@@ -49,7 +49,13 @@ def fit(tmp_path: Path, *extra: str) -> Path:
 
 
 @pytest.mark.parametrize(
-    "extra", [[], ["-c", str(ROOT / "sweeps" / "rpr.yaml")]], ids=["equivariant", "rpr"]
+    "extra",
+    [
+        [],
+        ["-c", str(ROOT / "sweeps" / "rpr.yaml")],
+        ["-c", str(ROOT / "sweeps" / "transformer.yaml"), "--model.init_args.batch_pairs=true"],
+    ],
+    ids=["equivariant", "rpr", "group_batch_pairs"],
 )
 def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
     run = fit(tmp_path, *extra)
@@ -59,8 +65,13 @@ def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
     assert hparams["image_size"] == 32 and hparams["centred"] is True  # linked into the model
     assert {"best.ckpt", "last.ckpt"} <= {p.name for p in (run / "checkpoints").iterdir()}
     metrics = (run / "metrics.csv").read_text().splitlines()[0].split(",")
-    assert {"train/loss", "val/rot_err_median", "val/identity_err_median"} <= set(metrics)
-    module = RPRModule if extra else EquivariantModule
+    assert {
+        "train/loss",
+        "val/rot_err_median",
+        "val/identity_err_median",
+        "val/rot_err_median/003_cracker_box",
+    } <= set(metrics)
+    module = RPRModule if "rpr" in " ".join(extra) else EquivariantModule
     assert module.__name__ in saved["model"]["class_path"]
 
 

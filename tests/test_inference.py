@@ -35,6 +35,16 @@ def test_procrustes_recovers_the_pose(translation):
     assert torch.allclose(estimate[:, :3], pose[:, :3], atol=1e-4)
 
 
+def test_group_features_and_procrustes_work_under_mixed_precision():
+    """bf16 autocast (``trainer.precision=bf16-mixed``): QR, SVD and det run in float32."""
+    transformer, f_src, f_tar, pose = toy(16, translation=False, seed=2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        embedded = transformer.embed(f_src.bfloat16())
+        estimate = procrustes(transformer.as_points(f_src), transformer.as_points(f_tar), False)
+    assert embedded.dtype == torch.float32
+    assert quaternion_angle(estimate[:, 3:], pose[:, 3:]).max() < 1e-3
+
+
 def test_descent_with_restarts_recovers_a_known_rotation():
     transformer, f_src, f_tar, pose = toy(16, translation=False, seed=1)
     config = InferenceConfig(starts=8, steps=300, lr=0.05, closed_form=False)

@@ -32,19 +32,21 @@ class InferenceConfig:
 def procrustes(points_src: Tensor, points_tar: Tensor, with_translation: bool) -> Tensor:
     """Closed-form ``argmin ||P_tar - (P_src - t^T) R||`` over SO(3) (and ``t``) for ``(B, K, 3)``
     point sets (Kabsch by SVD, determinant fixed). Returns ``p`` ``(B, 7)``."""
-    translation = torch.zeros(
-        points_src.shape[0], 3, dtype=points_src.dtype, device=points_src.device
-    )
-    if with_translation:
-        mean_src, mean_tar = points_src.mean(1, keepdim=True), points_tar.mean(1, keepdim=True)
-        points_src, points_tar = points_src - mean_src, points_tar - mean_tar
-    u, _, vh = torch.linalg.svd(points_src.transpose(1, 2) @ points_tar)
-    fix = torch.ones_like(u[:, 0])
-    fix[:, 2] = torch.sign(torch.linalg.det(u @ vh))
-    rotation = u @ torch.diag_embed(fix) @ vh
-    if with_translation:
-        translation = (mean_src - mean_tar @ rotation.transpose(1, 2))[:, 0]
-    return torch.cat([translation, matrix_to_quaternion(rotation)], -1)
+    with torch.autocast(points_src.device.type, enabled=False):  # SVD and det need float32
+        points_src, points_tar = points_src.float(), points_tar.float()
+        translation = torch.zeros(
+            points_src.shape[0], 3, dtype=points_src.dtype, device=points_src.device
+        )
+        if with_translation:
+            mean_src, mean_tar = points_src.mean(1, keepdim=True), points_tar.mean(1, keepdim=True)
+            points_src, points_tar = points_src - mean_src, points_tar - mean_tar
+        u, _, vh = torch.linalg.svd(points_src.transpose(1, 2) @ points_tar)
+        fix = torch.ones_like(u[:, 0])
+        fix[:, 2] = torch.sign(torch.linalg.det(u @ vh))
+        rotation = u @ torch.diag_embed(fix) @ vh
+        if with_translation:
+            translation = (mean_src - mean_tar @ rotation.transpose(1, 2))[:, 0]
+        return torch.cat([translation, matrix_to_quaternion(rotation)], -1)
 
 
 def start_rotations(starts: int, device: torch.device) -> Tensor:

@@ -37,9 +37,15 @@ def validation_rows(run: Path) -> list[dict[str, float]]:
     return rows
 
 
+def wall_minutes(run: Path) -> float:
+    """Minutes from the run's start (its saved ``config.yaml``) to its last logged metrics."""
+    return ((run / "metrics.csv").stat().st_mtime - (run / "config.yaml").stat().st_mtime) / 60
+
+
 def training_summary(runs_dir: Path, names: list[str]) -> list[dict]:
-    """Per name: validation at initialisation (``runs/init_<name>``), at the end and at the
-    best checkpoint of ``runs/<name>`` (latest version of each)."""
+    """Per name: validation at initialisation (``runs/init_<name>``), at the end (overall and
+    per object) and at the best checkpoint of ``runs/<name>`` (latest version of each), and the
+    fit's wall time."""
     summary = []
     for name in names:
         start = validation_rows(latest_version(runs_dir / f"init_{name}"))[-1]
@@ -54,6 +60,8 @@ def training_summary(runs_dir: Path, names: list[str]) -> list[dict]:
             "best_rot_err_median": best["rot_err_median"],
         }
         row.update({f"end_{key}": end.get(key, float("nan")) for key in METRICS})
+        row["wall_min"] = wall_minutes(latest_version(runs_dir / name))
+        row.update({f"end_{k}": v for k, v in end.items() if k.startswith("rot_err_median/")})
         summary.append(row)
     return summary
 
@@ -69,6 +77,7 @@ COLUMNS = [  # (title, key, format) of the markdown table
     ("60-120", "end_rot_err_median_60_120", "{:.1f}"),
     ("120-180", "end_rot_err_median_120_180", "{:.1f}"),
     ("identity median", "end_identity_err_median", "{:.1f}"),
+    ("wall min", "wall_min", "{:.1f}"),
 ]
 
 
@@ -76,7 +85,8 @@ def write_summary(rows: list[dict], out: Path) -> None:
     """``summary.csv`` (all fields) and ``summary.md`` (rotation errors in degrees)."""
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "summary.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        fields = list(dict.fromkeys(key for row in rows for key in row))
+        writer = csv.DictWriter(handle, fieldnames=fields, restval="")
         writer.writeheader()
         writer.writerows(rows)
     lines = [

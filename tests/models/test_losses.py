@@ -3,10 +3,22 @@ import math
 import pytest
 import torch
 
+from wbvs_lightning.geometry import (
+    poses_to_relative,
+    quaternion_angle,
+    random_rotation,
+    rotation_angle,
+    transform_to_pose7,
+)
 from wbvs_lightning.models import EquivariantModule
-from wbvs_lightning.models.equivariant import equivariance_loss, geodesic_loss, pose_magnitude
+from wbvs_lightning.models.equivariant import (
+    batch_to_image_pairs,
+    equivariance_loss,
+    geodesic_loss,
+    pose_magnitude,
+)
 from wbvs_lightning.models.rpr import relative_pose_loss
-from wbvs_lightning.nets import FeatureExtractor
+from wbvs_lightning.nets import FeatureExtractor, GroupTransformer
 
 
 def test_loss_values_on_hand_made_tensors():
@@ -47,3 +59,49 @@ def test_bad_hyperparameters_name_the_key():
         EquivariantModule(extractor, geo_scale=0.0)
     with pytest.raises(ValueError, match="model.lr_schedule"):
         EquivariantModule(extractor, lr_schedule="linear")
+
+
+def _batch_of_views(objects: list[int], seed: int = 0) -> dict[str, torch.Tensor]:
+    """Pairs of random camera frames of fixed objects, ``p`` as ``views_to_pair`` gives it."""
+    generator = torch.Generator().manual_seed(seed)
+    count = len(objects)
+    views = torch.eye(4, dtype=torch.float64).repeat(2 * count, 1, 1)
+    views[:, :3, :3] = random_rotation(2 * count, generator).double()
+    views[:, :3, 3] = torch.randn(2 * count, 3, generator=generator, dtype=torch.float64)
+    T_src_tar = poses_to_relative(views[:count], views[count:])
+    T_src_tar[:, :3, 3] = 0
+    return {
+        "object_index": torch.tensor(objects),
+        "T_world_view_src": views[:count],
+        "T_world_view_tar": views[count:],
+        "pose": transform_to_pose7(T_src_tar).float(),
+        "angle": rotation_angle(T_src_tar[:, :3, :3]).float(),
+    }
+
+
+def test_batch_pairs_are_every_same_object_pair_with_consistent_poses():
+    batch = _batch_of_views([0, 1, 0, 0, 1])  # 6 images of object 0, 4 of object 1
+    batch["angle"][:] = math.pi  # no angle bound
+    pairs = batch_to_image_pairs(batch, centred=True)
+    objects = torch.cat([batch["object_index"]] * 2)
+    assert len(pairs["src"]) == 6 * 5 + 4 * 3
+    assert (objects[pairs["src"]] == objects[pairs["tar"]]).all()
+    assert (pairs["src"] != pairs["tar"]).all()
+    given = (pairs["src"] == 2) & (pairs["tar"] == 7)  # the batch's own third pair
+    assert quaternion_angle(pairs["pose"][given, 3:], batch["pose"][2:3, 3:]).item() < 1e-4
+    assert (pairs["pose"][:, :3] == 0).all()
+
+    # the group action makes points fixed to the object (rows Z R_world_view) agree exactly
+    views = torch.cat([batch["T_world_view_src"], batch["T_world_view_tar"]]).float()
+    object_points = torch.randn(2, 4, 3)
+    features = (object_points[objects] @ views[:, :3, :3]).flatten(1)
+    transformed = GroupTransformer(12)(features[pairs["src"]], pairs["pose"])
+    assert equivariance_loss(features[pairs["tar"]], transformed).item() < 1e-10
+
+
+def test_batch_pairs_keep_the_batch_angle_bound():
+    batch = _batch_of_views([0] * 8, seed=1)
+    bound = batch["angle"].max()
+    pairs = batch_to_image_pairs(batch, centred=True)
+    assert len(pairs["src"]) < 16 * 15
+    assert (pairs["angle"] <= bound + 1e-5).all()

@@ -20,8 +20,8 @@ class DivergenceError(FloatingPointError):
 class RelativePoseModule(L.LightningModule):
     """Base for modules that estimate ``p`` for a pair; subclasses give ``training_step`` and
     ``predict_pose(batch) -> (B, 7)``. Validation and test log the geodesic rotation error of
-    the estimate (degrees): median, mean, share under 15 deg, per baseline bin, and the error of
-    answering "identity" (the pairs' own rotation) for reference.
+    the estimate (degrees): median, mean, share under 15 deg, per baseline bin, per object, and
+    the error of answering "identity" (the pairs' own rotation) for reference.
 
     Args:
         optimizer: optimiser class and its arguments (``class_path``/``init_args``).
@@ -99,14 +99,15 @@ class RelativePoseModule(L.LightningModule):
         estimate = self.predict_pose(batch)
         error = torch.rad2deg(quaternion_angle(estimate[:, 3:], batch["pose"][:, 3:]))
         store = self._errors.setdefault(prefix, [])
-        store.append(torch.stack([error, torch.rad2deg(batch["angle"])], -1))
+        columns = [error, torch.rad2deg(batch["angle"]), batch["object_index"].to(error)]
+        store.append(torch.stack(columns, -1))
 
     def _log_errors(self, prefix: str) -> None:
         rows = self._errors.pop(prefix, [])
         if not rows:
             return
-        table = self.all_gather(torch.cat(rows)).reshape(-1, 2)
-        error, baseline = table[:, 0], table[:, 1]
+        table = self.all_gather(torch.cat(rows)).reshape(-1, 3)
+        error, baseline, objects = table[:, 0], table[:, 1], table[:, 2].long()
         metrics = {
             f"{prefix}/rot_err_median": error.median(),
             f"{prefix}/rot_err_mean": error.mean(),
@@ -118,7 +119,15 @@ class RelativePoseModule(L.LightningModule):
             inside = (baseline >= low) & (baseline < high)
             if inside.any():
                 metrics[f"{prefix}/rot_err_median_{low}_{high}"] = error[inside].median()
+        names = self.object_names()
+        for index in objects.unique().tolist():
+            name = names[index] if index < len(names) else f"object_{index}"
+            metrics[f"{prefix}/rot_err_median/{name}"] = error[objects == index].median()
         self.log_dict(metrics, sync_dist=False, rank_zero_only=True)
+
+    def object_names(self) -> list[str]:
+        datamodule = getattr(self._trainer, "datamodule", None) if self._trainer else None
+        return list(getattr(datamodule, "object_ids", []))
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         self._evaluate(batch, "val")

@@ -5,7 +5,7 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
-from ..geometry import quaternion_angle
+from ..geometry import poses_to_relative, quaternion_angle, rotation_angle, transform_to_pose7
 from ..inference import InferenceConfig, estimate_relative_pose
 from ..nets import FeatureExtractor, FeatureTransformer, MLPTransformer
 from .base import RelativePoseModule
@@ -16,6 +16,37 @@ def pose_magnitude(pose: Tensor, translation_weight: float) -> Tensor:
     identity = torch.zeros_like(pose[:, 3:])
     identity[:, 0] = 1
     return quaternion_angle(pose[:, 3:], identity) + translation_weight * pose[:, :3].norm(dim=-1)
+
+
+def batch_to_image_pairs(batch: dict[str, Tensor], centred: bool) -> dict[str, Tensor]:
+    """Every ordered pair of distinct images of one object in a batch of ``B`` pairs.
+
+    The batch's ``2B`` images are ``[image_src; image_tar]``; any two of the same object are a
+    pair whose ``p`` follows from their image frames ``T_world_view`` (the object is fixed in the
+    world), with zero translation when ``centred`` (as in ``views_to_pair``). Pairs whose rotation
+    exceeds the largest rotation among the batch's own pairs are dropped, so a baseline
+    curriculum still bounds them. Returns ``src`` and ``tar`` ``(N,)`` indices into the images,
+    ``pose`` ``(N, 7)`` of ``T_src_tar`` and ``angle`` ``(N,)`` (rad); the batch's own pairs are
+    among them.
+    """
+    objects = torch.cat([batch["object_index"], batch["object_index"]])
+    views = torch.cat([batch["T_world_view_src"], batch["T_world_view_tar"]]).double()
+    same = (objects[:, None] == objects[None, :]) & ~torch.eye(
+        len(objects), dtype=torch.bool, device=objects.device
+    )
+    src, tar = same.nonzero(as_tuple=True)
+    T_src_tar = poses_to_relative(views[src], views[tar])
+    if centred:
+        T_src_tar[:, :3, 3] = 0
+    angle = rotation_angle(T_src_tar[:, :3, :3])
+    keep = angle <= batch["angle"].double().max() + 1e-6
+    dtype = batch["pose"].dtype
+    return {
+        "src": src[keep],
+        "tar": tar[keep],
+        "pose": transform_to_pose7(T_src_tar[keep]).to(dtype),
+        "angle": angle[keep].to(dtype),
+    }
 
 
 def equivariance_loss(f_tar: Tensor, transformed: Tensor) -> Tensor:
@@ -39,6 +70,10 @@ class EquivariantModule(RelativePoseModule):
         geo_scale: the constant ``c`` in ``L_geo``.
         translation_weight: metres-to-radians weight of ``||t||`` in ``||p||``.
         inference: settings of the pose descent used for validation and prediction.
+        batch_pairs: train on every pair of images of one object in the batch
+            (``batch_to_image_pairs``: about ``4B^2 / objects`` pairs from the same ``2B``
+            images) instead of the batch's ``B`` given pairs. Beyond the paper: the same loss,
+            more pairs per forward pass.
         **kwargs: optimiser, schedule and shared settings of ``RelativePoseModule``.
     """
 
@@ -50,6 +85,7 @@ class EquivariantModule(RelativePoseModule):
         geo_scale: float = 1.0,
         translation_weight: float = 1.0,
         inference: InferenceConfig = InferenceConfig(),
+        batch_pairs: bool = False,
         **kwargs,
     ) -> None:
         super().__init__(**kwargs)
@@ -66,20 +102,25 @@ class EquivariantModule(RelativePoseModule):
         self.geo_scale = geo_scale
         self.translation_weight = translation_weight
         self.inference = inference
+        self.batch_pairs = batch_pairs
 
     def features(self, images: Tensor) -> Tensor:
         return self.transformer.embed(self.extractor(images))
 
-    def pair_features(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """``f(I_src), f(I_tar)`` in one pass, so BatchNorm sees both halves."""
+    def training_pairs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+        """``f(I_src), f(I_tar), p`` of the pairs trained on; the ``2B`` images go through ``f``
+        in one pass, so BatchNorm sees both halves."""
         features = self.features(torch.cat([batch["image_src"], batch["image_tar"]]))
-        return features.chunk(2)
+        if not self.batch_pairs:
+            return *features.chunk(2), batch["pose"]
+        pairs = batch_to_image_pairs(batch, self.centred)
+        return features[pairs["src"]], features[pairs["tar"]], pairs["pose"]
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        f_src, f_tar = self.pair_features(batch)
-        transformed = self.transformer(f_src, batch["pose"])
+        f_src, f_tar, pose = self.training_pairs(batch)
+        transformed = self.transformer(f_src, pose)
         equi = equivariance_loss(f_tar, transformed)
-        magnitude = pose_magnitude(batch["pose"], self.translation_weight)
+        magnitude = pose_magnitude(pose, self.translation_weight)
         geo = geodesic_loss(f_src, transformed, magnitude, self.geo_scale)
         loss = equi + self.lambda_geo * geo
         self.check_loss(loss)
@@ -89,6 +130,7 @@ class EquivariantModule(RelativePoseModule):
                 "train/equi": equi,
                 "train/geo": geo,
                 "train/feature_std": f_src.detach().std(0).mean(),
+                "train/pairs": float(len(pose)),
             },
             prog_bar=True,
         )

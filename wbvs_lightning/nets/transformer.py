@@ -75,7 +75,7 @@ class GroupTransformer(FeatureTransformer):
         return features.reshape(features.shape[0], self.points, 3)
 
     def embed(self, raw: Tensor) -> Tensor:
-        points = self.as_points(raw)
+        points = self.as_points(raw.float())  # QR needs float32 under mixed precision
         centroid = points.mean(1, keepdim=True) if self.free_centroid else 0.0
         points = points - centroid
         if self.orthonormalize:

@@ -1,0 +1,37 @@
+import csv
+import os
+
+import pytest
+
+from wbvs_lightning.reports import training_summary, write_summary
+
+HEADER = ["step", "train/loss", "val/rot_err_median", "val/rot_err_mean", "val/rot_err_median/can"]
+
+
+def make_run(root, name, rows, seconds):
+    run = root / name / "version_0"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text("seed_everything: 0\n")
+    with open(run / "metrics.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(HEADER)
+        writer.writerows(rows)
+    start = (run / "config.yaml").stat().st_mtime
+    os.utime(run / "metrics.csv", (start + seconds, start + seconds))
+
+
+def test_training_summary_reads_start_end_best_wall_time_and_objects(tmp_path):
+    make_run(tmp_path, "init_a", [[0, "", 120.0, 118.0, 130.0]], 5)
+    rows = [[9, 1.0, "", "", ""], [199, "", 40.0, 50.0, 70.0], [399, "", 45.0, 52.0, 60.0]]
+    make_run(tmp_path, "a", rows, 600)
+    (row,) = training_summary(tmp_path, ["a"])
+    assert row["start_rot_err_median"] == 120.0
+    assert (row["steps"], row["end_rot_err_median"], row["end_rot_err_mean"]) == (400, 45.0, 52.0)
+    assert (row["best_step"], row["best_rot_err_median"]) == (200, 40.0)
+    assert row["end_rot_err_median/can"] == 60.0
+    assert row["wall_min"] == pytest.approx(10.0)
+    write_summary([row], tmp_path / "out")
+    table = (tmp_path / "out" / "summary.md").read_text().splitlines()
+    assert table[0].startswith("| run | steps |") and "wall min" in table[0]
+    assert table[2].startswith("| a | 400 | 120.0 | 45.0 | 52.0 |")
+    assert table[2].endswith("| 10.0 |")
