@@ -49,7 +49,8 @@ def training_summary(runs_dir: Path, names: list[str]) -> list[dict]:
     summary = []
     for name in names:
         start = validation_rows(latest_version(runs_dir / f"init_{name}"))[-1]
-        fit_rows = validation_rows(latest_version(runs_dir / name))
+        run = latest_version(runs_dir / name)
+        fit_rows = validation_rows(run)
         end = fit_rows[-1]
         best = min(fit_rows, key=lambda r: r["rot_err_median"])
         row = {
@@ -60,7 +61,7 @@ def training_summary(runs_dir: Path, names: list[str]) -> list[dict]:
             "best_rot_err_median": best["rot_err_median"],
         }
         row.update({f"end_{key}": end.get(key, float("nan")) for key in METRICS})
-        row["wall_min"] = wall_minutes(latest_version(runs_dir / name))
+        row["wall_min"] = wall_minutes(run)
         row.update({f"end_{k}": v for k, v in end.items() if k.startswith("rot_err_median/")})
         summary.append(row)
     return summary

@@ -31,10 +31,9 @@ class ServoEvalCallback(L.Callback):
         from ..sim.robot import PandaKinematics, PandaScene
 
         root = resolve_asset_root(datamodule.hparams.asset_root)
-        episodes, scene = load_episodes(self.episodes_file, available_objects(root))
-        episodes = [e for e in episodes if e.object_id in datamodule.object_ids]
-        if not episodes:
-            raise ValueError(f"{self.episodes_file} has no episode of {datamodule.object_ids}")
+        episodes, scene = load_episodes(
+            self.episodes_file, available_objects(root), datamodule.object_ids
+        )
         scene = scene.rendered_as(datamodule.render)
         assets = {a.object_id: a for a in datamodule.assets}
         chosen = episodes[: self.max_episodes]

@@ -133,10 +133,10 @@ def _check_transform(value, where: str) -> None:
 
 
 def load_episodes(
-    path: str | Path, known_objects: list[str]
+    path: str | Path, known_objects: list[str], objects: list[str] | None = None
 ) -> tuple[list[Episode], RobotSceneConfig]:
-    """Read and check an episodes file; ``EpisodeError`` names what is wrong, before any
-    episode runs."""
+    """Read and check an episodes file, keeping only the episodes of ``objects`` when given;
+    ``EpisodeError`` names what is wrong, before any episode runs."""
     path = Path(path)
     if not path.is_file():
         packaged = PACKAGED / path.name
@@ -182,4 +182,8 @@ def load_episodes(
         episodes.append(Episode(**{k: raw[k] for k in Episode.__dataclass_fields__}))
     if not episodes:
         raise EpisodeError(f"{path} holds no episodes")
+    if objects:
+        episodes = [e for e in episodes if e.object_id in objects]
+        if not episodes:
+            raise EpisodeError(f"{path} has no episode of the objects {list(objects)}")
     return episodes, scene

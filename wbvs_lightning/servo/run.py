@@ -29,12 +29,8 @@ def run_benchmark(
     from ..sim.assets import available_objects, resolve_asset_root
 
     episodes, scene_config = load_episodes(
-        episodes_file, available_objects(resolve_asset_root(asset_root))
+        episodes_file, available_objects(resolve_asset_root(asset_root)), objects
     )
-    if objects:
-        episodes = [e for e in episodes if e.object_id in objects]
-        if not episodes:
-            raise ValueError(f"{episodes_file} has no episode of the objects {objects}")
     controller = make_controller(
         controller_kind, checkpoint, scene_config.K.numpy()
     )  # checks first
