@@ -5,8 +5,8 @@
 # GPU scale: add -c sweeps/gpu.yaml.
 seed_everything: 0
 trainer:
-  max_steps: 1400
-  val_check_interval: 200
+  max_steps: 2000
+  val_check_interval: 250
   check_val_every_n_epoch: null
   log_every_n_steps: 25
   logger:
@@ -68,3 +68,4 @@ data:
   batch_size: 32
   num_workers: 0
   cache_dir: runs/cache
+  precompute_views: true

@@ -27,3 +27,4 @@ data:
   test_pairs: 2048
   batch_size: 64
   num_workers: 8
+  precompute_views: false  # 20,000 views x 7 objects at 224 px would not fit in memory

@@ -27,6 +27,7 @@ def test_curriculum_restricts_the_training_pairs(tmp_path):
             *run_args(tmp_path),
             "--data.pair.centering=false",
             "--data.mode=online",
+            "--data.precompute_views=false",
             "--trainer.callbacks+=wbvs_lightning.callbacks.BaselineCurriculum",
             "--trainer.callbacks.start_deg=20",
             "--trainer.callbacks.end_deg=20",

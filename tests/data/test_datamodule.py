@@ -1,3 +1,5 @@
+import pickle
+
 import pytest
 import torch
 
@@ -102,6 +104,32 @@ def test_bank_pairs_are_distinct_views_in_range(tmp_path):
     for index in range(6):
         pair = dataset[index]
         assert not torch.equal(pair["T_world_cam_src"], pair["T_world_cam_tar"])
+
+
+@pytest.mark.parametrize("centering", [True, False])
+def test_precomputed_views_give_the_same_pairs(tmp_path, centering):
+    pair = PairConfig(centering=centering, object_size=0.6, mask_background=True)
+    plain = datamodule(tmp_path, mode="bank", views_per_object=9, pair=pair).dataset("train")
+    precomputed = datamodule(
+        tmp_path, mode="bank", views_per_object=9, pair=pair, precompute_views=True
+    ).dataset("train")
+    for index in (0, 5, 17):
+        a, b = plain[index], precomputed[index]
+        assert a.keys() == b.keys()
+        for key in a:
+            assert a[key].dtype == b[key].dtype, key
+            assert torch.allclose(a[key].float(), b[key].float(), atol=1e-4), key
+    # a worker gets the dataset without its prepared views and makes them itself
+    assert pickle.loads(pickle.dumps(precomputed))._prepared is None
+
+
+def test_precomputed_views_refuse_online_mode_and_too_little_memory(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="data.precompute_views"):
+        datamodule(tmp_path, mode="online", precompute_views=True)
+    dataset = datamodule(tmp_path, mode="bank", precompute_views=True).dataset("train")
+    monkeypatch.setattr(sources_module.os, "sysconf", lambda name: 1)
+    with pytest.raises(MemoryError, match="data.precompute_views=false"):
+        dataset[0]
 
 
 def test_two_workers_yield_distinct_samples(tmp_path):

@@ -5,7 +5,13 @@ import pytest
 import torch
 
 from wbvs_lightning.data import OnlineSource, PairConfig, views_to_pair
-from wbvs_lightning.geometry import pose7_to_transform, rotation_angle
+from wbvs_lightning.data.pairs import camera_angles
+from wbvs_lightning.geometry import (
+    geodesic_angle,
+    pose7_to_transform,
+    quaternion_to_matrix,
+    rotation_angle,
+)
 
 
 def make_pairs(renderer, config: PairConfig, count: int = 6, seed: int = 0):
@@ -58,6 +64,22 @@ def test_mask_background_keeps_only_the_object(renderer):
     for pair in make_pairs(renderer, PairConfig(centering=False, mask_background=True), 3):
         assert (pair["image_src"][:, ~pair["mask_src"]] == 0).all()
         assert pair["image_src"][:, pair["mask_src"]].mean() > 0.05
+
+
+def test_camera_angles_match_the_geodesic_angle():
+    generator = torch.Generator().manual_seed(0)
+    quaternions = torch.nn.functional.normalize(torch.randn(64, 4, generator=generator), dim=-1)
+    poses = torch.eye(4).repeat(64, 1, 1)
+    poses[:, :3, :3] = quaternion_to_matrix(quaternions)
+    angles = camera_angles(poses[0].numpy(), poses.numpy())
+    expected = geodesic_angle(poses[:1, :3, :3].expand(64, 3, 3), poses[:, :3, :3]).numpy()
+    assert angles[0] == pytest.approx(0, abs=1e-6)
+    assert angles == pytest.approx(expected, abs=1e-4)  # the reference is float32
+    # known values: a half turn and a quarter turn about z
+    turns = np.eye(4)[None].repeat(2, 0)
+    turns[0, :2, :2] = [[-1, 0], [0, -1]]
+    turns[1, :2, :2] = [[0, -1], [1, 0]]
+    assert camera_angles(np.eye(4), turns) == pytest.approx([math.pi, math.pi / 2])
 
 
 def test_bad_pair_values():

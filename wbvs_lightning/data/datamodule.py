@@ -10,7 +10,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..sim.assets import load_objects
 from ..sim.scene import RenderConfig
-from .pairs import PairConfig, views_to_pair
+from .pairs import PairConfig, prepared_to_pair, views_to_pair
 from .sources import OnlineSource, ViewBank, check_writable
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
@@ -27,12 +27,22 @@ DEFAULT_OBJECTS = [
 class PairDataset(Dataset):
     """Pairs ``(I_src, I_tar, p)``: item ``i`` is a pure function of ``(seed, i)``, so any index,
     in any process, gives the same pair. Indices past ``len`` are valid (fresh pairs), which is
-    how ``EpochSampler`` gives each training epoch new pairs."""
+    how ``EpochSampler`` gives each training epoch new pairs.
+
+    With ``precompute_views`` (bank sources only) each process prepares every bank view once
+    (``ViewBank.prepare``) and a pair is two look-ups; the pairs are the same either way."""
 
     def __init__(
-        self, source: OnlineSource | ViewBank, pair: PairConfig, seed: int, length: int
+        self,
+        source: OnlineSource | ViewBank,
+        pair: PairConfig,
+        seed: int,
+        length: int,
+        precompute_views: bool = False,
     ) -> None:
         self.source = source
+        self.precompute_views = precompute_views
+        self._prepared: tuple[tuple, list[dict[str, torch.Tensor]]] | None = None
         self.pair = pair
         self.seed = seed
         self.length = length
@@ -47,11 +57,31 @@ class PairDataset(Dataset):
         """The split's ``len`` pairs (``__getitem__`` alone would iterate forever)."""
         return (self[index] for index in range(self.length))
 
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_prepared": None}  # each worker prepares its own
+
+    def prepared_views(self) -> list[dict[str, torch.Tensor]]:
+        """The bank's prepared views for the current centering and masking, made once."""
+        key = (self.pair.centering, self.pair.object_size, self.pair.mask_background)
+        if self._prepared is None or self._prepared[0] != key:
+            self._prepared = (key, self.source.prepare(self.pair))
+        return self._prepared[1]
+
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, int(index)])
         object_index = int(rng.integers(self.num_objects))
-        view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
-        return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
+        if not self.precompute_views:
+            view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
+            return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
+        src, tar = self.source.draw_pair_indices(object_index, self.pair, rng)
+        views = self.prepared_views()[object_index]
+        return prepared_to_pair(
+            {key: value[src] for key, value in views.items()},
+            {key: value[tar] for key, value in views.items()},
+            object_index,
+            self.render,
+            self.pair,
+        )
 
 
 class EpochSampler(Sampler[int]):
@@ -101,6 +131,9 @@ class PairDataModule(L.LightningDataModule):
         seed: train, val and test use disjoint streams derived from it.
         num_workers: DataLoader worker processes, started with ``spawn`` (SAPIEN cannot survive
             a fork after rendering).
+        precompute_views: in ``bank`` mode, centre and resize every bank view once per process
+            and keep them in memory (about ``13 * image_size**2`` bytes a view), so that a pair
+            costs two look-ups instead of two warps.
     """
 
     def __init__(
@@ -119,6 +152,7 @@ class PairDataModule(L.LightningDataModule):
         num_workers: int = 0,
         seed: int = 0,
         cache_dir: str = "runs/cache",
+        precompute_views: bool = False,
     ) -> None:
         super().__init__()
         if mode not in ("online", "bank"):
@@ -131,6 +165,11 @@ class PairDataModule(L.LightningDataModule):
         ]:
             if value < 1:
                 raise ValueError(f"data.{key}={value!r} must be at least 1")
+        if precompute_views and mode != "bank":
+            raise ValueError(
+                "data.precompute_views=true needs data.mode=bank; set data.precompute_views=false"
+                " to render online"
+            )
         if num_workers < 0:
             raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
         self.save_hyperparameters()
@@ -192,7 +231,11 @@ class PairDataModule(L.LightningDataModule):
             if isinstance(source, ViewBank):
                 source.build()
             self._datasets[split] = PairDataset(
-                source, self.pair, self.split_seed(split), self.lengths[split]
+                source,
+                self.pair,
+                self.split_seed(split),
+                self.lengths[split],
+                self.hparams.precompute_views,
             )
         return self._datasets[split]
 

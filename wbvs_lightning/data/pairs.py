@@ -10,7 +10,6 @@ from torch import Tensor
 
 from ..geometry import (
     centred_camera_pose,
-    geodesic_angle,
     masks_to_centering,
     poses_to_relative,
     rotation_angle,
@@ -52,30 +51,34 @@ class PairConfig:
 
 
 def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np.ndarray:
-    """Relative rotation angles (rad) between one ``(4, 4)`` pose and ``(N, 4, 4)`` poses."""
-    src = torch.tensor(np.array(T_world_src[:3, :3]), dtype=torch.float32)
-    candidates = torch.tensor(np.array(T_world_candidates[:, :3, :3]), dtype=torch.float32)
-    return geodesic_angle(src.expand_as(candidates), candidates).numpy()
+    """Relative rotation angles (rad) between one ``(4, 4)`` pose and ``(N, 4, 4)`` poses, from
+    ``trace(R_src^T R) = 1 + 2 cos(angle)`` in float64 (about 1e-7 rad near 0 and pi)."""
+    src = np.asarray(T_world_src[:3, :3], dtype=np.float64)
+    candidates = np.asarray(T_world_candidates[:, :3, :3], dtype=np.float64)
+    cosine = (np.einsum("ij,nij->n", src, candidates) - 1) / 2
+    return np.arccos(np.clip(cosine, -1.0, 1.0))
 
 
-def views_to_pair(
-    view_src: View, view_tar: View, object_index: int, render: RenderConfig, config: PairConfig
+def prepare_views(
+    rgb: np.ndarray,
+    mask: np.ndarray,
+    T_world_cam: np.ndarray,
+    render: RenderConfig,
+    config: PairConfig,
 ) -> dict[str, Tensor]:
-    """A training sample from two views; keys:
+    """The per-view half of a pair, batched over ``N`` views of ``render_size``: ``rgb`` uint8
+    ``(N, H, W, 3)``, ``mask`` bool ``(N, H, W)``, ``T_world_cam`` ``(N, 4, 4)``.
 
-    ``image_src``, ``image_tar`` float ``(3, H, W)`` in [0, 1] (centred when centering);
-    ``pose`` ``(7,)`` the 7-vector ``p`` of ``T_src_tar`` between the frames of the two images;
-    ``angle`` its rotation angle (rad); ``object_index``; ``T_world_cam_src/tar`` the real cameras;
-    ``T_world_view_src/tar`` the image frames (virtual cameras when centred); ``mask_src/tar``
-    the masks of the fed images; ``scale_src/tar`` the centering zoom (1 without centering) and
-    ``centering_src/tar`` its rotation ``R_virtual_camera`` (found from the mask alone); ``K``
-    the intrinsics of the fed images. Centering works on the ``render_size`` views; the result is
-    then area-averaged down to ``image_size``.
+    Returns ``image`` float ``(N, 3, h, w)`` in [0, 1] at ``image_size`` (centred when
+    centering), ``mask`` of the fed image, ``T_world_cam``, ``T_world_view`` (the virtual
+    camera when centred), ``scale`` (the centering zoom, 1 without) and ``centering`` (its
+    rotation ``R_virtual_camera``, found from the mask alone). Centering works on the
+    ``render_size`` views; the result is then area-averaged down to ``image_size``.
     """
-    rgb = np.stack([view_src.rgb, view_tar.rgb])
-    images = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255
-    masks = torch.from_numpy(np.stack([view_src.mask, view_tar.mask]))
-    T_world_cam = torch.from_numpy(np.stack([view_src.T_world_cam, view_tar.T_world_cam]))
+    images = torch.from_numpy(np.array(rgb)).permute(0, 3, 1, 2).float() / 255
+    masks = torch.from_numpy(np.array(mask))
+    T_world_cam = torch.from_numpy(np.array(T_world_cam)).float()
+    count = len(images)
     if config.centering:
         centering = masks_to_centering(masks, render.render_K, config.object_size * masks.shape[-1])
         images = warp_images(images, centering.homography)
@@ -86,33 +89,63 @@ def views_to_pair(
         scale, rotation = centering.scale, centering.rotation
     else:
         T_world_view = T_world_cam
-        scale, rotation = torch.ones(2), torch.eye(3).expand(2, 3, 3)
-    T_src_tar = poses_to_relative(T_world_view[0], T_world_view[1])
-    if config.centering:
-        T_src_tar[:3, 3] = 0  # centred views differ by a rotation about the object only
+        scale, rotation = torch.ones(count), torch.eye(3).expand(count, 3, 3)
     if render.supersample > 1:
         images = F.avg_pool2d(images, render.supersample)
         masks = F.avg_pool2d(masks[:, None].float(), render.supersample)[:, 0] > 0.5
     if config.mask_background:
         images = images * masks[:, None]
     return {
-        "image_src": images[0],
-        "image_tar": images[1],
+        "image": images,
+        "mask": masks,
+        "T_world_cam": T_world_cam,
+        "T_world_view": T_world_view,
+        "scale": scale,
+        "centering": rotation,
+    }
+
+
+def prepared_to_pair(
+    src: dict[str, Tensor],
+    tar: dict[str, Tensor],
+    object_index: int,
+    render: RenderConfig,
+    config: PairConfig,
+) -> dict[str, Tensor]:
+    """A training sample from two single views of ``prepare_views`` (an item of its batch);
+    keys: ``image_src``, ``image_tar``, ``mask_src/tar``, ``T_world_cam_src/tar``,
+    ``T_world_view_src/tar``, ``scale_src/tar``, ``centering_src/tar`` as there; ``pose`` ``(7,)``
+    the 7-vector ``p`` of ``T_src_tar`` between the frames of the two images; ``angle`` its
+    rotation angle (rad); ``object_index``; ``K`` the intrinsics of the fed images."""
+    T_src_tar = poses_to_relative(src["T_world_view"], tar["T_world_view"])
+    if config.centering:
+        T_src_tar[:3, 3] = 0  # centred views differ by a rotation about the object only
+    sample = {}
+    for key in ("image", "T_world_cam", "T_world_view", "mask", "scale", "centering"):
+        sample[f"{key}_src"], sample[f"{key}_tar"] = src[key], tar[key]
+    return {
+        **sample,
         "pose": transform_to_pose7(T_src_tar),
         "angle": rotation_angle(T_src_tar[:3, :3]),
         "object_index": torch.tensor(object_index),
-        "T_world_cam_src": T_world_cam[0],
-        "T_world_cam_tar": T_world_cam[1],
-        "T_world_view_src": T_world_view[0],
-        "T_world_view_tar": T_world_view[1],
-        "mask_src": masks[0],
-        "mask_tar": masks[1],
-        "scale_src": scale[0],
-        "scale_tar": scale[1],
-        "centering_src": rotation[0],
-        "centering_tar": rotation[1],
         "K": render.K,
     }
+
+
+def views_to_pair(
+    view_src: View, view_tar: View, object_index: int, render: RenderConfig, config: PairConfig
+) -> dict[str, Tensor]:
+    """A training sample from two views, as ``prepared_to_pair`` describes it."""
+    views = (view_src, view_tar)
+    prepared = prepare_views(
+        np.stack([v.rgb for v in views]),
+        np.stack([v.mask for v in views]),
+        np.stack([v.T_world_cam for v in views]),
+        render,
+        config,
+    )
+    src, tar = ({key: value[i] for key, value in prepared.items()} for i in range(2))
+    return prepared_to_pair(src, tar, object_index, render, config)
 
 
 def pick_in_range(angles: np.ndarray, config: PairConfig, rng: np.random.Generator) -> int:

@@ -7,11 +7,12 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from ..sim.assets import ObjectAsset
 from ..sim.scene import ObjectRenderer, RenderConfig, View
-from .pairs import PairConfig, camera_angles, pick_in_range
+from .pairs import PairConfig, camera_angles, pick_in_range, prepare_views
 
 BANK_FORMAT_VERSION = 1
 _COMPLETE = "complete.json"
@@ -181,13 +182,46 @@ class ViewBank:
             T_world_cam=np.array(arrays["T_world_cam"][view_index]),
         )
 
-    def draw_pair(
+    def prepare(self, config: PairConfig, chunk: int = 256) -> list[dict[str, torch.Tensor]]:
+        """Per object, every bank view through ``prepare_views`` (batched over the views)."""
+        size = self.render_config.image_size
+        needed = len(self.objects) * self.views_per_object * (13 * size**2 + 256)
+        available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        if needed > available / 2:
+            raise MemoryError(
+                f"data.precompute_views needs about {needed / 2**30:.1f} GiB per process for "
+                f"{self.views_per_object} views per object at {size} px, over half of this "
+                "machine's memory; set data.precompute_views=false"
+            )
+        prepared = []
+        for arrays in self.arrays:
+            parts = [
+                prepare_views(
+                    arrays["rgb"][start : start + chunk],
+                    arrays["mask"][start : start + chunk],
+                    arrays["T_world_cam"][start : start + chunk],
+                    self.render_config,
+                    config,
+                )
+                for start in range(0, len(arrays["rgb"]), chunk)
+            ]
+            prepared.append({key: torch.cat([p[key] for p in parts]) for key in parts[0]})
+        return prepared
+
+    def draw_pair_indices(
         self, object_index: int, config: PairConfig, rng: np.random.Generator
-    ) -> tuple[View, View]:
-        """Two distinct bank views of the object with a camera rotation in the pair's range."""
+    ) -> tuple[int, int]:
+        """Indices of two distinct bank views of the object with a camera rotation in the
+        pair's range."""
         poses = self.arrays[object_index]["T_world_cam"]
         source = int(rng.integers(len(poses)))
         angles = camera_angles(np.asarray(poses[source]), np.asarray(poses))
         angles[source] = np.inf  # never pair a view with itself
-        target = pick_in_range(angles, config, rng)
+        return source, pick_in_range(angles, config, rng)
+
+    def draw_pair(
+        self, object_index: int, config: PairConfig, rng: np.random.Generator
+    ) -> tuple[View, View]:
+        """The two views of ``draw_pair_indices``."""
+        source, target = self.draw_pair_indices(object_index, config, rng)
         return self.view(object_index, source), self.view(object_index, target)
