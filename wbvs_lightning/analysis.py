@@ -53,15 +53,21 @@ def servo_episodes(results: Path, run: str) -> list[dict]:
     return rows
 
 
-def servo_table(results: Path, runs: dict[str, str], eps: float = 0.03) -> pd.DataFrame:
-    """Table I: per object (and overall) PCS_eps and mean ADD (cm) of each labelled servo run
-    (``{"IBVS": "ibvs_ycb6", ...}``), from ``servo.report.summarise``."""
+def servo_table(results: Path, runs: dict[str, str]) -> pd.DataFrame:
+    """Table I: per object (and overall) PCS_0.01, PCS_0.03, strict success and mean ADD (cm)
+    of each labelled servo run (``{"IBVS": "ibvs_ycb6", ...}``), from
+    ``servo.report.summarise``."""
     columns = {}
     for label, run in runs.items():
-        summary = summarise(servo_episodes(results, run), eps)
+        summary = summarise(servo_episodes(results, run))
         blocks = {**summary["per_object"], "overall": summary["overall"]}
-        columns[f"{label} PCS_{eps:g}"] = {o: round(b[f"pcs_{eps}"], 2) for o, b in blocks.items()}
-        columns[f"{label} ADD (cm)"] = {o: round(b["add_mean"] * 100, 2) for o, b in blocks.items()}
+        for name, key, scale in (
+            ("PCS_0.01", "pcs_0.01", 1),
+            ("PCS_0.03", "pcs_0.03", 1),
+            ("strict", "strict_success", 1),
+            ("ADD (cm)", "add_mean", 100),
+        ):
+            columns[f"{label} {name}"] = {o: round(b[key] * scale, 2) for o, b in blocks.items()}
     table = pd.DataFrame(columns)
     table.index.name = "object"
     return table

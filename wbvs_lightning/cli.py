@@ -140,47 +140,94 @@ def report_training(argv: list[str]) -> None:
 
 
 def servo(argv: list[str]) -> None:
-    from .servo.controllers import CONTROLLERS
+    from .servo.controllers import CONTROLLERS, DEFAULT_FINE
+    from .servo.fine import FINE_STAGES
+    from .servo.loop import LoopConfig
 
+    loop = LoopConfig()
     parser = tool_parser("servo")
     parser.add_argument("--controller", choices=CONTROLLERS, required=True)
-    parser.add_argument("--ckpt", default=None, help="checkpoint of a fit run (ours, rpr)")
+    parser.add_argument("--ckpt", default=None, help="checkpoint of a fit run (ours, rpr, +vs)")
     parser.add_argument(
         "--episodes", default="ycb6.json", help="episodes JSON (or a packaged name)"
     )
     parser.add_argument(
-        "--out", type=Path, default=None, help="default results/servo/<controller>_<episodes>"
+        "--out",
+        type=Path,
+        default=None,
+        help="default results/servo/<controller>[_<checkpoint's run>]_<episodes>",
     )
-    parser.add_argument("--max-steps", type=int, default=8)
+    parser.add_argument(
+        "--image-size", type=int, default=None, help="wrist camera px (default: the episodes')"
+    )
+    parser.add_argument("--fine", choices=list(FINE_STAGES), default=DEFAULT_FINE)
+    parser.add_argument("--handover-deg", type=float, default=10.0)
+    parser.add_argument("--handover-m", type=float, default=0.03)
+    parser.add_argument("--max-steps", type=int, default=loop.max_steps)
+    parser.add_argument("--coarse-gain", type=float, default=loop.coarse_gain)
+    parser.add_argument("--fine-gain", type=float, default=loop.fine_gain)
+    parser.add_argument(
+        "--backoff",
+        type=float,
+        nargs="+",
+        default=list(loop.backoff),
+        help="fractions of an unreachable move tried, largest first",
+    )
     parser.add_argument("--objects", nargs="+", default=None, help="only these objects' episodes")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
-    from .servo.run import run_benchmark
+    from .servo.episodes import EpisodeError
+    from .servo.report import ResultsFileError
+    from .servo.run import ServoRunError, default_out, run_benchmark
+    from .sim.assets import AssetError
 
-    out = args.out or Path("results/servo") / f"{args.controller}_{Path(args.episodes).stem}"
-    summary = run_benchmark(
-        args.controller,
-        args.episodes,
-        out,
-        args.ckpt,
-        args.asset_root,
-        args.max_steps,
-        objects=args.objects,
-    )
+    out = args.out or default_out(args.controller, args.episodes, args.ckpt)
+    try:
+        config = LoopConfig(
+            max_steps=args.max_steps,
+            coarse_gain=args.coarse_gain,
+            fine_gain=args.fine_gain,
+            backoff=tuple(args.backoff),
+        )
+        summary = run_benchmark(
+            args.controller,
+            args.episodes,
+            out,
+            args.ckpt,
+            args.asset_root,
+            config,
+            objects=args.objects,
+            image_size=args.image_size,
+            fine=args.fine,
+            handover_deg=args.handover_deg,
+            handover_m=args.handover_m,
+        )
+    except (EpisodeError, ServoRunError, ResultsFileError, AssetError, ValueError) as error:
+        # bad settings, episodes, checkpoints or output folders: one line, no traceback
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
     print((out / "table.md").read_text())
-    print(f"wrote {out}/ (episodes.csv, summary.json, table.md, pcs.png, trajectories/)")
+    print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")
     if summary["overall"]["episodes"] == 0:
         sys.exit(1)
 
 
 def make_episodes(argv: list[str]) -> None:
     parser = tool_parser("make-episodes")
+    parser.add_argument("--out", type=Path, required=True, help="the episodes JSON to write")
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--per-object", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("wbvs_lightning/servo/episodes/ycb6.json"))
+    parser.add_argument(
+        "--baseline-deg", type=float, nargs=2, default=[30.0, 150.0], metavar=("LOW", "HIGH")
+    )
+    parser.add_argument("--candidates", type=int, default=96, help="camera poses tried per object")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        print(f"error: {args.out} exists (pass --overwrite to replace it)", file=sys.stderr)
+        sys.exit(2)
     from .servo.episodes import generate_episodes, save_episodes
     from .sim.assets import load_objects
     from .sim.robot import PandaKinematics, RobotSceneConfig
@@ -194,6 +241,8 @@ def make_episodes(argv: list[str]) -> None:
         scene,
         PandaKinematics(),
         args.seed,
+        baseline_deg=tuple(args.baseline_deg),
+        candidates=args.candidates,
     )
     save_episodes(args.out, episodes, scene)
     print(f"wrote {len(episodes)} episodes to {args.out}")

@@ -4,6 +4,7 @@ from wbvs_lightning.geometry import (
     pose7_to_transform,
     poses_to_relative,
     random_rotation,
+    rotation_angle,
     rotation_translation_to_transform,
     transform_invert,
     transform_points,
@@ -39,3 +40,59 @@ def test_transform_points_known_value():
     T = rotation_translation_to_transform(R, torch.tensor([1.0, 2, 3]))
     points = torch.tensor([[1.0, 0, 0], [0, 0, 1]])
     assert torch.allclose(transform_points(T, points), torch.tensor([[1.0, 3, 3], [1, 2, 4]]))
+
+
+def test_twist_round_trip_and_known_values():
+    import math
+
+    from wbvs_lightning.geometry import transform_to_twist, twist_to_transform
+
+    T = random_transforms(200, 3).double()
+    assert torch.allclose(twist_to_transform(transform_to_twist(T)), T, atol=1e-5)
+    # a pure rotation of 90 deg about z, and a pure translation
+    turn = twist_to_transform(torch.tensor([0.0, 0, 0, 0, 0, math.pi / 2], dtype=torch.float64))
+    expected = torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=torch.float64)
+    assert torch.allclose(turn[:3, :3], expected, atol=1e-12)
+    assert torch.allclose(turn[:3, 3], torch.zeros(3, dtype=torch.float64))
+    shift = twist_to_transform(torch.tensor([0.1, -0.2, 0.3, 0, 0, 0], dtype=torch.float64))
+    assert torch.allclose(shift[:3, 3], torch.tensor([0.1, -0.2, 0.3], dtype=torch.float64))
+
+
+def test_interpolation_follows_the_screw_motion():
+    import math
+
+    from wbvs_lightning.geometry import axis_angle_to_matrix, transform_interpolate
+
+    a, b = random_transforms(50, 4).double(), random_transforms(50, 5).double()
+    ends = [transform_interpolate(a, b, torch.full((50,), f, dtype=torch.float64)) for f in (0, 1)]
+    assert torch.allclose(ends[0], a, atol=1e-5) and torch.allclose(ends[1], b, atol=1e-5)
+    # a camera at the origin orbiting the point 0.5 m ahead by 60 deg: half way it has turned
+    # 30 deg and is still 0.5 m from that point
+    eye = torch.eye(3, dtype=torch.float64)
+    centre = torch.tensor([0.0, 0, 0.5], dtype=torch.float64)
+    to_centre = rotation_translation_to_transform(eye, centre)
+    turn = axis_angle_to_matrix(torch.tensor([0.0, math.pi / 3, 0], dtype=torch.float64))
+    start = torch.eye(4, dtype=torch.float64)
+    goal = (
+        to_centre
+        @ rotation_translation_to_transform(turn, 0 * centre)
+        @ transform_invert(to_centre)
+    )
+    half = transform_interpolate(start, goal, torch.tensor(0.5, dtype=torch.float64))
+    assert abs(math.degrees(float(rotation_angle(half[:3, :3]))) - 30) < 1e-6
+    assert abs(float((half[:3, 3] - centre).norm()) - 0.5) < 1e-9
+    assert float(half[:3, 3].norm()) > 0.1  # an arc, not the straight line's start
+
+
+def test_kabsch_recovers_a_known_transform():
+    from wbvs_lightning.geometry import points_to_rigid_transform
+
+    g = torch.Generator().manual_seed(6)
+    T = random_transforms(20, 6).double()
+    points_b = torch.randn(20, 30, 3, generator=g, dtype=torch.float64)
+    points_a = transform_points(T, points_b)
+    assert torch.allclose(points_to_rigid_transform(points_a, points_b), T, atol=1e-5)
+    # a reflected point set still gives a proper rotation
+    mirrored = points_b * torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)
+    R = points_to_rigid_transform(mirrored, points_b)[:, :3, :3]
+    assert torch.allclose(torch.linalg.det(R), torch.ones(20, dtype=torch.float64), atol=1e-9)

@@ -6,7 +6,13 @@ import pytest
 import torch
 
 from wbvs_lightning.geometry import sample_poses_near
-from wbvs_lightning.servo.controllers import IBVSController, OracleController, make_controller
+from wbvs_lightning.servo.controllers import (
+    Command,
+    Controller,
+    HybridController,
+    OracleController,
+    make_controller,
+)
 from wbvs_lightning.servo.episodes import (
     Episode,
     EpisodeError,
@@ -14,8 +20,10 @@ from wbvs_lightning.servo.episodes import (
     load_episodes,
     save_episodes,
 )
-from wbvs_lightning.servo.loop import run_episode
+from wbvs_lightning.servo.fine import FineStage
+from wbvs_lightning.servo.loop import LoopConfig, reach, run_episode
 from wbvs_lightning.servo.metrics import add_metric, pcs
+from wbvs_lightning.sim.assets import load_objects
 from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
 
 SCENE = RobotSceneConfig(image_size=160)
@@ -115,9 +123,8 @@ def narrow_episode(kinematics, degrees: float) -> Episode:
 def test_ibvs_converges_on_a_narrow_baseline(kinematics, assets):
     episode = narrow_episode(kinematics, 4.0)
     scene = PandaScene(assets[0], SCENE)
-    result = run_episode(
-        episode, assets[0], scene, kinematics, IBVSController(SCENE.K.numpy()), max_steps=20
-    )
+    ibvs = make_controller("ibvs", K=SCENE.K.numpy())
+    result = run_episode(episode, assets[0], scene, kinematics, ibvs, LoopConfig(max_steps=20))
     start_add = add_metric(
         torch.tensor([episode.T_world_cam_start]),
         torch.tensor([episode.T_world_cam_target]),
@@ -129,11 +136,11 @@ def test_ibvs_converges_on_a_narrow_baseline(kinematics, assets):
 def test_ibvs_failure_on_a_wide_baseline_is_recorded(episodes, assets, kinematics):
     wide = max(episodes, key=lambda e: e.baseline_deg)
     scene = PandaScene(assets[0], SCENE)
-    result = run_episode(
-        wide, assets[0], scene, kinematics, IBVSController(SCENE.K.numpy()), max_steps=5
-    )
-    assert result.status in {"lost_object", "ik_failed", "max_steps", "converged"}
-    assert result.add > 0.03  # wide baselines defeat local feature matching
+    ibvs = make_controller("ibvs", K=SCENE.K.numpy())
+    result = run_episode(wide, assets[0], scene, kinematics, ibvs, LoopConfig(max_steps=5))
+    # wide baselines defeat local feature matching: no match survives, the object is "lost"
+    assert result.status == "lost_object" and result.steps == 0
+    assert result.add == pytest.approx(result.start_add) and result.add > 0.03
 
 
 def test_controller_checks():
@@ -155,14 +162,15 @@ def test_servo_run_resumes_and_reports(tmp_path, episodes):
     assert {"episodes.csv", "summary.json", "table.md", "pcs.png"} <= {
         p.name for p in out.iterdir()
     }
-    assert len(list((out / "trajectories").glob("*.png"))) == 3
+    assert len(list((out / "trajectories").glob("*.png"))) == 1  # one per object
     # an interrupted run: drop the last episode, run again, only it is redone
     lines = (out / "episodes.csv").read_text().splitlines()
     (out / "episodes.csv").write_text("\n".join(lines[:-1]) + "\n")
     run_benchmark("oracle", path, out, progress=False)
     assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
     table = compare_runs([out], tmp_path / "compare")
-    assert "| overall | 1.00 | 0.000" in table and (tmp_path / "compare" / "pcs.png").is_file()
+    assert "| run " in table and "| 003_cracker_box |" in table
+    assert (tmp_path / "compare" / "pcs.png").is_file()
     one = episodes[0].object_id
     subset = run_benchmark("oracle", path, tmp_path / "subset", progress=False, objects=[one])
     assert list(subset["per_object"]) == [one]
@@ -182,3 +190,256 @@ def test_wrong_checkpoint_kind_is_refused(tmp_path):
         make_controller("rpr", checkpoint)
     controller = make_controller("ours", checkpoint)
     assert controller.pair.centering and controller.render.image_size == 32
+    hybrid = make_controller("ours+vs", checkpoint, SCENE.K.numpy())
+    assert isinstance(hybrid, HybridController) and hybrid.name == "ours+vs"
+    # the learned stage reduces the 160 px camera to its training render and acts on it
+    kinematics = PandaKinematics()
+    start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].numpy()
+    scene = PandaScene(load_objects(["003_cracker_box"])[0], SCENE)
+    view = scene.render(np.array(HOME_Q))
+    command = controller.command(view, view)
+    assert command.stage == "coarse" and np.isfinite(command.T_world_cam).all()
+    assert np.allclose(
+        command.T_world_cam[:3, :3] @ command.T_world_cam[:3, :3].T, np.eye(3), atol=1e-4
+    )
+    assert np.linalg.norm(command.T_world_cam[:3, 3] - start[:3, 3]) < 0.5
+    # the batch goes to the model's device
+    controller.model.to("meta")
+    assert controller._prepare(view)["image"].device.type == "meta"
+
+
+def offset_episode(kinematics, start, T_start_offset) -> Episode:
+    """Target: the camera ``start``; start: ``start`` moved by ``T_start_offset``."""
+    solution = kinematics.solve_camera(
+        (start @ T_start_offset)[None].float(), torch.tensor([HOME_Q])
+    )
+    assert solution.success.item()
+    return Episode(
+        0,
+        "003_cracker_box",
+        solution.q[0].tolist(),
+        list(HOME_Q),
+        kinematics.camera_pose(solution.q[:1])[0].tolist(),
+        start.float().tolist(),
+    )
+
+
+@pytest.mark.parametrize(
+    "stage, twist",
+    [
+        ("features", [0.02, 0.0, 0.0, 0.0, 0.0, 0.0]),  # 2 cm sideways
+        ("features", [0.0, 0.0, 0.02, 0.05, 0.05, 0.05]),  # 5 deg and 2 cm along the axis
+        ("photometric", [0.0, 0.0, 0.02, 0.0, 0.0, 0.0]),
+        ("photometric", [0.0, 0.0, 0.0, 0.0, 0.05, 0.0]),  # 3 deg
+    ],
+)
+def test_fine_stage_reaches_strict_success_from_a_small_offset(stage, twist, kinematics, assets):
+    """Each fine stage ends within 1 cm and 1 deg of the target camera. (The photometric stage
+    mistakes sideways moves for turns on an object this small, so it is not given one.)"""
+    from wbvs_lightning.geometry import twist_to_transform
+
+    start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].double()
+    offset = twist_to_transform(torch.tensor(twist, dtype=torch.float64))
+    episode = offset_episode(kinematics, start, offset)
+    controller = make_controller(stage, K=SCENE.K.numpy())
+    result = run_episode(episode, assets[0], PandaScene(assets[0], SCENE), kinematics, controller)
+    assert result.start_add > 0.005
+    assert result.status == "converged" and result.strict_success, result
+
+
+class Unreachable(Controller):
+    """Commands a camera 1.2 m further along the current view: beyond the arm's reach."""
+
+    name = "unreachable"
+
+    def command(self, current, target):
+        pose = current.T_world_cam.copy()
+        pose[:3, 3] += 1.2 * pose[:3, 2]
+        return Command(pose, "coarse", final=False)
+
+
+def test_backoff_takes_a_partial_step_where_the_full_one_is_unreachable(kinematics, assets):
+    q = np.array(HOME_Q)
+    start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].double().numpy()
+    goal = start.copy()
+    goal[:3, 3] += 1.2 * start[:3, 2]
+    assert not kinematics.solve_camera(torch.from_numpy(goal)[None].float()).success.item()
+    q_reached, fraction = reach(kinematics, start, goal, q, (1.0, 0.5, 0.25, 0.125))
+    assert fraction < 1
+    reached = kinematics.camera_pose(torch.from_numpy(q_reached)[None])[0].double().numpy()
+    advance = (reached[:3, 3] - start[:3, 3]) @ start[:3, 2]
+    assert advance == pytest.approx(1.2 * fraction, abs=2e-3)
+    # in the loop: every step backs off, none ends the episode
+    episode = Episode(
+        0, "003_cracker_box", list(HOME_Q), list(HOME_Q), start.tolist(), start.tolist()
+    )
+    result = run_episode(
+        episode,
+        assets[0],
+        PandaScene(assets[0], RobotSceneConfig(image_size=32)),
+        kinematics,
+        Unreachable(),
+        LoopConfig(max_steps=2),
+    )
+    assert result.steps >= 1 and result.backoffs >= 1 and result.status != "ik_failed"
+    hopeless = reach(kinematics, start, goal, q, (1.0,))
+    assert hopeless is None
+
+
+def test_episode_files_with_duplicate_ids_or_unknown_scene_keys_are_refused(episodes, tmp_path):
+    path = tmp_path / "episodes.json"
+    save_episodes(path, episodes, SCENE)
+    content = json.loads(path.read_text())
+    content["scene"]["exposure"] = 2
+    path.write_text(json.dumps(content))
+    with pytest.raises(EpisodeError, match=r"unknown scene key\(s\) \['exposure'\]"):
+        load_episodes(path, ["003_cracker_box"])
+    del content["scene"]["exposure"]
+    content["episodes"][2]["id"] = content["episodes"][0]["id"]
+    path.write_text(json.dumps(content))
+    with pytest.raises(EpisodeError, match="episode 0: the id is used twice"):
+        load_episodes(path, ["003_cracker_box"])
+
+
+def test_servo_folder_refuses_another_identity_and_resumes_a_truncated_csv(tmp_path, episodes):
+    from wbvs_lightning.servo.report import read_results
+    from wbvs_lightning.servo.run import ServoRunError, run_benchmark
+
+    path = tmp_path / "episodes.json"
+    save_episodes(path, episodes, RobotSceneConfig(image_size=48))
+    out = tmp_path / "run"
+    run_benchmark("oracle", path, out, progress=False)
+    identity = json.loads((out / "identity.json").read_text())
+    assert identity["controller"] == "oracle" and len(identity["episodes_sha256"]) == 64
+    with pytest.raises(ServoRunError, match=r"holds another run \(loop: "):
+        run_benchmark("oracle", path, out, loop=LoopConfig(max_steps=3), progress=False)
+    with pytest.raises(ServoRunError, match=r"holds another run \(camera: "):
+        run_benchmark("oracle", path, out, image_size=64, progress=False)
+    # a killed run: the last row half written
+    text = (out / "episodes.csv").read_text()
+    (out / "episodes.csv").write_text(text[: text.rindex("\n", 0, len(text) - 1) + 12])
+    assert len(read_results(out / "episodes.csv")) == 2
+    summary = run_benchmark("oracle", path, out, progress=False)
+    assert summary["overall"]["episodes"] == 3
+    assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
+
+
+def test_default_servo_folder_names_the_checkpoints_run():
+    from wbvs_lightning.servo.run import default_out
+
+    first = default_out("ours", "ycb6.json", "runs/group/version_0/checkpoints/best.ckpt")
+    second = default_out("ours", "ycb6.json", "runs/default_group/version_0/checkpoints/best.ckpt")
+    assert first != second and first.name == "ours_group-version_0-best_ycb6"
+    assert default_out("oracle", "ycb6.json").name == "oracle_ycb6"
+
+
+def test_summary_reports_every_metric(tmp_path, episodes):
+    from wbvs_lightning.servo.run import run_benchmark
+
+    path = tmp_path / "episodes.json"
+    save_episodes(path, episodes, RobotSceneConfig(image_size=48))
+    summary = run_benchmark("oracle", path, tmp_path / "run", progress=False)
+    overall = summary["overall"]
+    for key in ("pcs_0.01", "pcs_0.03", "pcs_0.05", "strict_success", "add_s_mean", "backoffs"):
+        assert key in overall
+    assert overall["strict_success"] == 1.0 and overall["add_s_mean"] <= overall["add_mean"]
+    assert overall["render_ms"] > 0 and overall["ik_ms"] > 0 and overall["loop_hz"] > 0
+    bands = summary["per_band_deg"]
+    assert sum(block["episodes"] for block in bands.values()) == 3
+    table = (tmp_path / "run" / "table.md").read_text()
+    assert "initial rotation (deg)" in table and "Time per step (ms)" in table
+
+
+class ScriptedCoarse:
+    """A coarse stage whose commanded moves shrink by the scripted rotations (deg) about z."""
+
+    name = "scripted"
+
+    def __init__(self, degrees: list[float]) -> None:
+        self.degrees = list(degrees)
+
+    def command(self, current, target):
+        pose = current.T_world_cam.astype(np.float64).copy()
+        turn = math.radians(self.degrees.pop(0))
+        pose[:3, :3] = pose[:3, :3] @ np.array(
+            [[math.cos(turn), -math.sin(turn), 0], [math.sin(turn), math.cos(turn), 0], [0, 0, 1]]
+        )
+        return Command(pose, "coarse")
+
+
+class ScriptedFine(FineStage):
+    """A fine stage that sees (answers the target pose) only on the scripted looks."""
+
+    name = "scripted_fine"
+
+    def __init__(self, sees: list[bool]) -> None:
+        self.sees = list(sees)
+
+    def next_camera_pose(self, current, target):
+        return target.T_world_cam if self.sees.pop(0) else None
+
+
+def test_hybrid_hands_over_on_a_small_or_stalled_move_and_falls_back_when_blind():
+    from wbvs_lightning.sim.scene import View
+
+    blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
+    current, target = (
+        View(*blank, np.eye(4, dtype=np.float32)),
+        View(*blank, np.eye(4, dtype=np.float32)),
+    )
+    # moves of 40, 20 deg: coarse; 5 deg: hand over, the fine stage sees; then it is blind once
+    hybrid = HybridController(ScriptedCoarse([40, 20, 5, 3]), ScriptedFine([True, False, True]))
+    hybrid.reset()
+    stages = [hybrid.command(current, target) for _ in range(5)]
+    assert [(c.stage, c.final) for c in stages[:5]] == [
+        ("coarse", False),
+        ("coarse", False),
+        ("fine", True),
+        ("coarse", False),  # the fall-back: one coarse step
+        ("fine", True),
+    ]
+    # a coarse move that stops shrinking (30 after 20 deg) also hands over
+    stalled = HybridController(ScriptedCoarse([20, 30]), ScriptedFine([True]))
+    stalled.reset()
+    assert [stalled.command(current, target).stage for _ in range(2)] == ["coarse", "fine"]
+
+
+def test_an_unreachable_coarse_command_hands_over_to_the_fine_stage():
+    from wbvs_lightning.sim.scene import View
+
+    blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
+    current, target = (View(*blank, np.eye(4, dtype=np.float32)) for _ in range(2))
+    hybrid = HybridController(ScriptedCoarse([40]), ScriptedFine([True]))
+    hybrid.reset()
+    assert hybrid.command(current, target).stage == "coarse"
+    retry = hybrid.unreachable(current, target)
+    assert retry.stage == "fine" and retry.final
+    assert hybrid.unreachable(current, target) is None  # a fine command has no fall-back
+    assert OracleController().unreachable(current, target) is None
+
+
+def test_servo_tool_errors_are_one_line_with_exit_status_2(tmp_path, capsys):
+    from wbvs_lightning.cli import main
+
+    cases = [
+        (["--controller", "ours"], "controller ours needs --ckpt"),
+        (["--controller", "oracle", "--episodes", str(tmp_path / "none.json")], "not found"),
+        (["--controller", "oracle", "--max-steps", "0"], "max_steps=0 must be >= 1"),
+    ]
+    for arguments, message in cases:
+        with pytest.raises(SystemExit) as stopped:
+            main(["servo", *arguments, "--out", str(tmp_path / "out")])
+        error = capsys.readouterr().err.strip()
+        assert stopped.value.code == 2 and error.startswith("error: ") and message in error
+        assert len(error.splitlines()) == 1
+
+
+def test_make_episodes_never_replaces_a_file_unless_asked(tmp_path, capsys):
+    from wbvs_lightning.cli import main
+
+    existing = tmp_path / "ycb6.json"
+    existing.write_text("{}")
+    with pytest.raises(SystemExit) as stopped:
+        main(["make-episodes", "--out", str(existing)])
+    assert stopped.value.code == 2 and "--overwrite" in capsys.readouterr().err
+    assert existing.read_text() == "{}"

@@ -5,6 +5,7 @@ import torch
 from wbvs_lightning.sim.robot import (
     HOME_Q,
     PANDA_ENV_VAR,
+    T_HAND_CAM,
     PandaKinematics,
     PandaScene,
     RobotSceneConfig,
@@ -59,3 +60,58 @@ def test_missing_robot_description(tmp_path, monkeypatch):
     monkeypatch.setenv(PANDA_ENV_VAR, str(tmp_path / "panda.urdf"))
     with pytest.raises(FileNotFoundError, match=PANDA_ENV_VAR):
         panda_urdf_path()
+
+
+def test_numpy_kinematics_agree_with_pytorch_kinematics(kinematics):
+    for q in random_joints(kinematics, 4, 2).double().numpy():
+        hand, jacobian = kinematics.hand_pose_and_jacobian(q)
+        expected = kinematics.hand_pose(torch.from_numpy(q)[None])[0].double().numpy()
+        assert np.abs(hand - expected).max() < 1e-5
+        # the Jacobian against finite differences of position and orientation
+        step = 1e-6
+        for joint in range(7):
+            moved = q.copy()
+            moved[joint] += step
+            shifted, _ = kinematics.hand_pose_and_jacobian(moved)
+            linear = (shifted[:3, 3] - hand[:3, 3]) / step
+            turn = shifted[:3, :3] @ hand[:3, :3].T
+            angular = np.array(
+                [turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0], turn[1, 0] - turn[0, 1]]
+            )
+            assert np.abs(linear - jacobian[:3, joint]).max() < 1e-4
+            assert np.abs(angular / (2 * step) - jacobian[3:, joint]).max() < 1e-4
+
+
+def test_local_ik_reaches_a_nearby_pose_far_below_the_tolerance(kinematics):
+    q = np.array(HOME_Q)
+    start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].double().numpy()
+    goal = start.copy()
+    goal[:3, 3] += [0.02, -0.01, 0.015]
+    solution, reached = kinematics.solve_camera_local(goal, q)
+    camera = kinematics.camera_pose(torch.from_numpy(solution)[None])[0].double().numpy()
+    assert reached and np.abs(camera[:3, 3] - goal[:3, 3]).max() < 1e-4
+    assert np.abs(camera[:3, :3] - goal[:3, :3]).max() < 1e-4
+    far = start.copy()
+    far[:3, 3] += [2.0, 0.0, 0.0]
+    assert not kinematics.solve_camera_local(far, q)[1]
+
+
+def test_a_solver_breakdown_is_reported_per_pose(kinematics, monkeypatch):
+    """A singular system inside pytorch-kinematics marks that pose unreachable, not the batch."""
+    poses = kinematics.camera_pose(random_joints(kinematics, 3, 4))
+    original = kinematics._solve
+
+    def breaks_on_the_second(T_base_hand, q_seed):
+        if any(
+            torch.allclose(T, poses[1] @ torch.linalg.inv(T_HAND_CAM), atol=1e-6)
+            for T in T_base_hand
+        ):
+            raise torch.linalg.LinAlgError(
+                "linalg.solve: The solver failed because the input matrix is singular."
+            )
+        return original(T_base_hand, q_seed)
+
+    monkeypatch.setattr(kinematics, "_solve", breaks_on_the_second)
+    result = kinematics.solve_camera(poses)
+    assert result.success.tolist()[1] is False and len(result.success) == 3
+    assert result.success[[0, 2]].any()

@@ -6,10 +6,25 @@ import numpy as np
 from ..servo.metrics import pcs
 
 
+def spread_over_objects(episodes: list, count: int) -> list:
+    """The first ``count`` episodes taken in turn from each object (in file order)."""
+    by_object: dict[str, list] = {}
+    for episode in episodes:
+        by_object.setdefault(episode.object_id, []).append(episode)
+    queues = list(by_object.values())
+    chosen: list = []
+    while len(chosen) < count and any(queues):
+        for queue in queues:
+            if queue and len(chosen) < count:
+                chosen.append(queue.pop(0))
+    return chosen
+
+
 class ServoEvalCallback(L.Callback):
     """Every ``every_n_epochs`` training epochs, servo the model being trained (as the ``ours``
-    or ``rpr`` controller) through the first ``max_episodes`` episodes of ``episodes`` whose
-    object the data trains on, and log ``val/pcs_0.03`` and ``val/add`` (mean ADD, metres)."""
+    or ``rpr`` controller, no fine stage) through ``max_episodes`` episodes of ``episodes``,
+    spread over the objects the data trains on, with the episodes file's wrist camera, and log
+    ``val/pcs_0.03`` and ``val/add`` (mean ADD, metres)."""
 
     def __init__(
         self,
@@ -27,6 +42,7 @@ class ServoEvalCallback(L.Callback):
 
     def _prepare(self, datamodule):
         from ..servo.episodes import load_episodes
+        from ..servo.loop import LoopConfig
         from ..sim.assets import available_objects, resolve_asset_root
         from ..sim.robot import PandaKinematics, PandaScene
 
@@ -34,11 +50,10 @@ class ServoEvalCallback(L.Callback):
         episodes, scene = load_episodes(
             self.episodes_file, available_objects(root), datamodule.object_ids
         )
-        scene = scene.rendered_as(datamodule.render)
         assets = {a.object_id: a for a in datamodule.assets}
-        chosen = episodes[: self.max_episodes]
+        chosen = spread_over_objects(episodes, self.max_episodes)
         scenes = {o: PandaScene(assets[o], scene) for o in {e.object_id for e in chosen}}
-        return chosen, scenes, assets, PandaKinematics()
+        return chosen, scenes, assets, PandaKinematics(), LoopConfig(max_steps=self.max_steps)
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module) -> None:
         if (trainer.current_epoch + 1) % self.every_n_epochs or trainer.sanity_checking:
@@ -49,12 +64,12 @@ class ServoEvalCallback(L.Callback):
         datamodule = trainer.datamodule
         if self._setup is None:
             self._setup = self._prepare(datamodule)
-        episodes, scenes, assets, kinematics = self._setup
+        episodes, scenes, assets, kinematics, loop = self._setup
         was_training = pl_module.training
         controller = LearnedController(pl_module, datamodule.render, datamodule.pair, "training")
         adds = [
             run_episode(
-                e, assets[e.object_id], scenes[e.object_id], kinematics, controller, self.max_steps
+                e, assets[e.object_id], scenes[e.object_id], kinematics, controller, loop
             ).add
             for e in episodes
         ]

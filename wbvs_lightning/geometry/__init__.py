@@ -18,13 +18,17 @@ from .centering import (
     warp_images,
 )
 from .poses import (
+    points_to_rigid_transform,
     pose7_to_transform,
     poses_to_relative,
     rotation_translation_to_transform,
     transform_compose,
+    transform_interpolate,
     transform_invert,
     transform_points,
     transform_to_pose7,
+    transform_to_twist,
+    twist_to_transform,
 )
 from .rotations import (
     axis_angle_to_matrix,
@@ -53,6 +57,7 @@ __all__ = [
     "matrix_to_axis_angle",
     "matrix_to_quaternion",
     "pixels_to_rays",
+    "points_to_rigid_transform",
     "pose7_to_transform",
     "poses_to_relative",
     "quaternion_angle",
@@ -68,8 +73,11 @@ __all__ = [
     "sample_poses_near",
     "sample_roll",
     "transform_compose",
+    "transform_interpolate",
     "transform_invert",
     "transform_points",
     "transform_to_pose7",
+    "transform_to_twist",
+    "twist_to_transform",
     "warp_images",
 ]

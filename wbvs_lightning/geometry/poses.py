@@ -53,3 +53,69 @@ def pose7_to_transform(pose7: Tensor) -> Tensor:
 def transform_points(transform: Tensor, points: Tensor) -> Tensor:
     """Apply ``(..., 4, 4)`` transforms to ``(..., N, 3)`` points; returns ``(..., N, 3)``."""
     return points @ transform[..., :3, :3].transpose(-1, -2) + transform[..., None, :3, 3]
+
+
+def _skew(vector: Tensor) -> Tensor:
+    """``(..., 3)`` vectors to ``(..., 3, 3)`` cross-product matrices ``[v]_x``."""
+    x, y, z = vector.unbind(-1)
+    zero = torch.zeros_like(x)
+    rows = [torch.stack(r, -1) for r in ((zero, -z, y), (z, zero, -x), (-y, x, zero))]
+    return torch.stack(rows, -2)
+
+
+def _left_jacobian_terms(angle: Tensor) -> tuple[Tensor, Tensor]:
+    """``a = (1 - cos t) / t^2`` and ``b = (t - sin t) / t^3`` with their limits at ``t -> 0``."""
+    small = angle < 1e-4
+    safe = torch.where(small, torch.ones_like(angle), angle)
+    a = torch.where(small, 0.5 - angle**2 / 24, (1 - torch.cos(safe)) / safe**2)
+    b = torch.where(small, 1 / 6 - angle**2 / 120, (safe - torch.sin(safe)) / safe**3)
+    return a, b
+
+
+def twist_to_transform(twist: Tensor) -> Tensor:
+    """SE(3) exponential: ``(..., 6)`` twists ``[v, w]`` (translation part first, ``w`` a
+    rotation vector in radians) to ``(..., 4, 4)`` transforms."""
+    from .rotations import axis_angle_to_matrix
+
+    v, w = twist[..., :3], twist[..., 3:]
+    a, b = _left_jacobian_terms(w.norm(dim=-1))
+    skew = _skew(w)
+    eye = torch.eye(3, dtype=twist.dtype, device=twist.device)
+    V = eye + a[..., None, None] * skew + b[..., None, None] * skew @ skew
+    return rotation_translation_to_transform(axis_angle_to_matrix(w), (V @ v[..., None])[..., 0])
+
+
+def transform_to_twist(transform: Tensor) -> Tensor:
+    """SE(3) logarithm, the inverse of ``twist_to_transform`` for rotation angles below pi:
+    ``(..., 4, 4)`` to ``(..., 6)`` twists ``[v, w]``."""
+    from .rotations import matrix_to_axis_angle
+
+    w = matrix_to_axis_angle(transform[..., :3, :3])
+    a, b = _left_jacobian_terms(w.norm(dim=-1))
+    skew = _skew(w)
+    eye = torch.eye(3, dtype=transform.dtype, device=transform.device)
+    V = eye + a[..., None, None] * skew + b[..., None, None] * skew @ skew
+    v = torch.linalg.solve(V, transform[..., :3, 3:])[..., 0]
+    return torch.cat([v, w], -1)
+
+
+def transform_interpolate(transform_a: Tensor, transform_b: Tensor, fraction: Tensor) -> Tensor:
+    """Poses ``(..., 4, 4)`` a ``fraction`` ``(...)`` of the way from ``T_world_a`` to
+    ``T_world_b`` along the screw motion ``T_a exp(fraction log(T_a^-1 T_b))`` (0 gives ``a``,
+    1 gives ``b``; a rotation about a point is followed as an arc around that point)."""
+    twist = transform_to_twist(poses_to_relative(transform_a, transform_b))
+    return transform_a @ twist_to_transform(twist * fraction[..., None])
+
+
+def points_to_rigid_transform(points_a: Tensor, points_b: Tensor) -> Tensor:
+    """Least-squares rigid ``T_a_b`` ``(..., 4, 4)`` with ``points_a ~ T_a_b points_b`` for
+    matched ``(..., N, 3)`` point sets (Kabsch: SVD of the centred cross-covariance, with the
+    determinant fixed to +1); needs ``N >= 3`` points not on one line."""
+    mean_a, mean_b = points_a.mean(-2, keepdim=True), points_b.mean(-2, keepdim=True)
+    covariance = (points_b - mean_b).transpose(-1, -2) @ (points_a - mean_a)
+    u, _, vh = torch.linalg.svd(covariance)
+    fix = torch.ones_like(u[..., 0])
+    fix[..., 2] = torch.sign(torch.linalg.det(vh.transpose(-1, -2) @ u.transpose(-1, -2)))
+    rotation = vh.transpose(-1, -2) @ torch.diag_embed(fix) @ u.transpose(-1, -2)
+    translation = mean_a[..., 0, :] - (rotation @ mean_b[..., 0, :, None])[..., 0]
+    return rotation_translation_to_transform(rotation, translation)

@@ -139,4 +139,9 @@ class EquivariantModule(RelativePoseModule):
     def predict_pose(self, batch: dict[str, Tensor]) -> Tensor:
         with torch.no_grad():
             f_src, f_tar = self.features(batch["image_src"]), self.features(batch["image_tar"])
+        return self.pose_from_features(f_src, f_tar)
+
+    def pose_from_features(self, f_src: Tensor, f_tar: Tensor) -> Tensor:
+        """``p`` ``(B, 7)`` from embedded features ``(B, D)`` (a servo loop embeds its fixed
+        target image once)."""
         return estimate_relative_pose(self.transformer, f_src, f_tar, self.centred, self.inference)

@@ -1,50 +1,106 @@
-"""Servo controllers behind one interface: from the current and the target wrist view, the
-camera pose (OpenCV, world frame) to move to next. ``None`` means the controller cannot act
-(e.g. the object is not seen), which ends the episode as a failure, not a crash."""
+"""Servo controllers behind one interface: from the current and the target wrist view, a
+``Command``: the camera pose (OpenCV, world frame) the controller estimates it should reach,
+and the stage that made it. The loop moves a ``gain`` fraction of the way there. ``None``
+means the controller cannot act (e.g. the object is not seen), which ends the episode as a
+failure, not a crash.
 
+Every controller sees the scene's one wrist camera; a learned one reduces the view to its
+own training input (``reduce_view``), as its training renders were reduced.
+"""
+
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..data.pairs import PairConfig, views_to_pair
-from ..geometry import (
-    axis_angle_to_matrix,
-    pose7_to_transform,
-    quaternion_to_matrix,
-    rotation_translation_to_transform,
-)
+from ..data.pairs import PairConfig, prepare_views, prepared_to_pair
+from ..geometry import pose7_to_transform, quaternion_to_matrix, rotation_translation_to_transform
 from ..sim.scene import RenderConfig, View
+from .fine import (
+    FINE_STAGES,
+    FeatureStage,
+    FineStage,
+    IBVSStage,
+    TargetCache,
+    object_distance,
+)
+from .metrics import pose_errors
+
+
+@dataclass
+class Command:
+    """``T_world_cam`` ``(4, 4)``: where the controller's ``stage`` estimates the camera should
+    go. ``final``: a small move here means the episode has converged (``False`` for a coarse
+    step that a fine stage is to finish)."""
+
+    T_world_cam: np.ndarray
+    stage: str
+    final: bool = True
 
 
 class Controller:
     name = "controller"
-    single_step = False  # whether one move should already reach the target
 
-    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+    def reset(self) -> None:
+        """Forget the last episode (called before each)."""
+
+    def command(self, current: View, target: View) -> Command | None:
         raise NotImplementedError
+
+    def unreachable(self, current: View, target: View) -> Command | None:
+        """Another command after the last one proved unreachable (even backed off), or
+        ``None`` to end the episode as ``ik_failed``."""
+        return None
 
 
 class OracleController(Controller):
     """Ground truth: the target camera pose itself. The ceiling that IK and control allow."""
 
     name = "oracle"
-    single_step = True
 
-    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
-        return np.asarray(target.T_world_cam)
+    def command(self, current: View, target: View) -> Command | None:
+        return Command(np.asarray(target.T_world_cam), "coarse")
 
 
-def object_distance(view: View) -> float | None:
-    """Median depth (m) of the visible object, or ``None`` if it is not seen."""
-    if not view.mask.any():
-        return None
-    return float(np.median(view.depth[view.mask]))
+def fine_command(stage: FineStage, pose: np.ndarray) -> Command:
+    """A fine stage's move; it may end the episode unless the stage says it has not settled."""
+    return Command(pose, "fine", final=stage.settled)
+
+
+class StageController(Controller):
+    """A fine stage alone (``ibvs``, ``features``, ``photometric``)."""
+
+    def __init__(self, stage: FineStage) -> None:
+        self.stage = stage
+        self.name = stage.name
+
+    def reset(self) -> None:
+        self.stage.reset()
+
+    def command(self, current: View, target: View) -> Command | None:
+        pose = self.stage.next_camera_pose(current, target)
+        return None if pose is None else fine_command(self.stage, pose)
+
+
+def reduce_view(view: View, size: int) -> View:
+    """The view area-averaged to ``size`` px (mask: more than half covered; depth: nearest)."""
+    import cv2
+
+    if view.rgb.shape[0] == size:
+        return view
+    shape = (size, size)
+    rgb = cv2.resize(view.rgb, shape, interpolation=cv2.INTER_AREA)
+    mask = cv2.resize(view.mask.astype(np.float32), shape, interpolation=cv2.INTER_AREA) > 0.5
+    depth = cv2.resize(view.depth, shape, interpolation=cv2.INTER_NEAREST)
+    return View(rgb, mask, depth, view.T_world_cam)
 
 
 class LearnedController(Controller):
     """``ours`` and ``rpr``: a model estimates ``p`` between the current and the target image
-    (centred as in training when the model was), which is turned into the next camera pose.
+    (reduced to the training render size, then centred as in training when the model was),
+    which is turned into the next camera pose.
 
     With centering, ``p`` is the rotation between the two virtual cameras. The object's centre
     is placed on the current virtual camera's axis at the object's measured depth, the target
@@ -57,19 +113,63 @@ class LearnedController(Controller):
         self.render = render
         self.pair = pair
         self.name = name
+        self.prepared_target = TargetCache(self._target)
 
-    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
-        distance = object_distance(current)
-        if distance is None or not target.mask.any():
+    def _prepare(self, view: View) -> dict[str, torch.Tensor]:
+        small = reduce_view(view, self.render.render_size)
+        prepared = prepare_views(
+            small.rgb[None],
+            small.mask[None],
+            np.eye(4, dtype=np.float32)[None],
+            self.render,
+            self.pair,
+        )
+        device = next(self.model.parameters()).device
+        return {key: value[0].to(device) for key, value in prepared.items()}
+
+    def _target(self, view: View) -> dict[str, torch.Tensor]:
+        """The prepared target and, for a model that embeds images one by one, its features."""
+        prepared = self._prepare(view)
+        if hasattr(self.model, "pose_from_features"):
+            with torch.no_grad():
+                prepared["features"] = self.model.features(prepared["image"][None])
+        return prepared
+
+    def check_camera(self, fov_deg: float) -> None:
+        """The camera must see as the training renders did (the same field of view)."""
+        if abs(fov_deg - self.render.fov_deg) > 1e-6:
+            raise ValueError(
+                f"the servo camera's fov_deg={fov_deg} differs from the {self.name} model's "
+                f"training render.fov_deg={self.render.fov_deg}: use an episodes file whose "
+                "scene has the training field of view"
+            )
+
+    def relative_pose(self, current: View, target: View) -> tuple[torch.Tensor, dict] | None:
+        """The model's ``p`` ``(7,)`` float64 of the current to the target image, and the
+        prepared pair; ``None`` if the object is not seen in either view."""
+        if not current.mask.any() or not target.mask.any():
             return None
-        anonymous_target = View(target.rgb, target.mask, target.depth, np.eye(4, dtype=np.float32))
-        sample = views_to_pair(current, anonymous_target, 0, self.render, self.pair)
-        batch = {key: value[None] for key, value in sample.items()}
+        # both views anonymous (identity poses): only the images reach the model
+        src, tar = self._prepare(current), dict(self.prepared_target(target))
+        target_features = tar.pop("features", None)
+        sample = prepared_to_pair(src, tar, 0, self.render, self.pair)
         with torch.no_grad():
-            pose = self.model.predict_pose(batch)[0].double()
+            if target_features is None:
+                pose = self.model.predict_pose({k: v[None] for k, v in sample.items()})
+            else:
+                features = self.model.features(src["image"][None])
+                pose = self.model.pose_from_features(features, target_features)
+        return pose[0].double().cpu(), {key: value.cpu() for key, value in sample.items()}
+
+    def command(self, current: View, target: View) -> Command | None:
+        found = self.relative_pose(current, target)
+        if found is None:
+            return None
+        pose, sample = found
         T_world_cam = torch.from_numpy(current.T_world_cam).double()
         if not self.pair.centering:
-            return (T_world_cam @ pose7_to_transform(pose)).float().numpy()
+            return Command((T_world_cam @ pose7_to_transform(pose)).float().numpy(), "coarse")
+        distance = object_distance(current)
         R_world_virtual = T_world_cam[:3, :3] @ sample["centering_src"].double().T
         center = T_world_cam[:3, 3] + R_world_virtual[:, 2] * distance
         R_world_virtual_target = R_world_virtual @ quaternion_to_matrix(pose[3:])
@@ -79,7 +179,65 @@ class LearnedController(Controller):
         undo_centering = rotation_translation_to_transform(
             sample["centering_tar"].double(), torch.zeros(3)
         )
-        return (T_world_virtual_target @ undo_centering).float().numpy()
+        return Command((T_world_virtual_target @ undo_centering).float().numpy(), "coarse")
+
+
+class HybridController(Controller):
+    """``ours+vs`` / ``rpr+vs``: the learned coarse stage brings the camera near, a fine stage
+    finishes. The coarse stage runs until its commanded move is below ``handover_deg`` and
+    ``handover_m``, or stops shrinking (its larger part, in units of those thresholds, no
+    smaller than the step before); from then on the fine stage acts whenever it can see
+    enough, and a look on which it cannot falls back to one coarse step."""
+
+    def __init__(
+        self,
+        coarse: LearnedController,
+        fine: FineStage,
+        handover_deg: float = 10.0,
+        handover_m: float = 0.03,
+    ) -> None:
+        self.coarse, self.fine = coarse, fine
+        self.handover_deg, self.handover_m = handover_deg, handover_m
+        self.name = f"{coarse.name}+vs"
+        self.reset()
+
+    def reset(self) -> None:
+        self.handed_over, self.last_move = False, np.inf
+        self.fine.reset()
+
+    def command(self, current: View, target: View) -> Command | None:
+        if self.handed_over:
+            pose = self.fine.next_camera_pose(current, target)
+            if pose is not None:
+                return fine_command(self.fine, pose)
+        coarse = self.coarse.command(current, target)
+        if coarse is None or self.handed_over:
+            return None if coarse is None else Command(coarse.T_world_cam, "coarse", final=False)
+        rotation, translation = pose_errors(
+            torch.from_numpy(np.asarray(coarse.T_world_cam, np.float64))[None],
+            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
+        )
+        # the move in units of the hand-over thresholds: below 1 is small
+        move = max(
+            float(np.degrees(float(rotation[0]))) / self.handover_deg,
+            float(translation[0]) / self.handover_m,
+        )
+        stalled, self.last_move = move >= self.last_move, move
+        if move < 1 or stalled:
+            self.handed_over = True
+            pose = self.fine.next_camera_pose(current, target)
+            if pose is not None:
+                return fine_command(self.fine, pose)
+        return Command(coarse.T_world_cam, "coarse", final=False)
+
+    def unreachable(self, current: View, target: View) -> Command | None:
+        """An unreachable coarse command is a wrong estimate (the target is reachable): the
+        fine stage takes over, if it can see enough."""
+        if self.handed_over:
+            return None
+        self.handed_over = True
+        pose = self.fine.next_camera_pose(current, target)
+        return None if pose is None else fine_command(self.fine, pose)
 
 
 def load_model_from_run(checkpoint: str | Path):
@@ -102,108 +260,66 @@ def load_model_from_run(checkpoint: str | Path):
         settings.pop(key, None)
     settings["trainer"]["logger"] = False
     settings["trainer"]["callbacks"] = []
-    cli = lightning_cli(settings, run=False)
+    with warnings.catch_warnings():  # the servo tool's own argv is not the model's
+        warnings.filterwarnings("ignore", "LightningCLI's args parameter")
+        cli = lightning_cli(settings, run=False)
     state = torch.load(checkpoint, map_location="cpu", weights_only=False)
     cli.model.load_state_dict(state["state_dict"])
     return cli.model, cli.datamodule.render, cli.datamodule.pair
 
 
-CONTROLLERS = ("ours", "rpr", "ibvs", "oracle")
+LEARNED = ("ours", "rpr")
+CONTROLLERS = ("ours", "rpr", "ours+vs", "rpr+vs", "ibvs", "features", "photometric", "oracle")
+DEFAULT_FINE = "features"
 
 
 def make_controller(
-    kind: str, checkpoint: str | Path | None = None, K: np.ndarray | None = None
+    kind: str,
+    checkpoint: str | Path | None = None,
+    K: np.ndarray | None = None,
+    fine: str = DEFAULT_FINE,
+    handover_deg: float = 10.0,
+    handover_m: float = 0.03,
 ) -> Controller:
-    """``oracle``, ``ibvs`` (needs the camera's ``K``), or ``ours`` / ``rpr`` from a checkpoint
-    of the matching model kind."""
+    """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
+    camera's ``K``); ``ours`` / ``rpr`` from a checkpoint of the matching model kind; or the
+    hybrids ``ours+vs`` / ``rpr+vs``, that model followed by the ``fine`` stage."""
     from ..models import EquivariantModule, RPRModule
 
     if kind not in CONTROLLERS:
         raise ValueError(f"controller={kind!r} must be one of {', '.join(CONTROLLERS)}")
+    if fine not in FINE_STAGES:
+        raise ValueError(f"fine={fine!r} must be one of {', '.join(FINE_STAGES)}")
     if kind == "oracle":
         return OracleController()
-    if kind == "ibvs":
-        return IBVSController(K)
+    if kind in FINE_STAGES:
+        return StageController(FINE_STAGES[kind](K))
+    learned = kind.removesuffix("+vs")
     if checkpoint is None:
-        raise ValueError(f"controller {kind} needs --ckpt")
+        raise ValueError(f"controller {kind} needs --ckpt (a checkpoint of a fit run)")
     model, render, pair = load_model_from_run(checkpoint)
-    expected = EquivariantModule if kind == "ours" else RPRModule
+    expected = EquivariantModule if learned == "ours" else RPRModule
     if not isinstance(model, expected):
         found = type(model).__name__
         raise ValueError(
             f"{checkpoint} holds a {found}; controller {kind} needs {expected.__name__}"
         )
-    return LearnedController(model, render, pair, kind)
+    controller = LearnedController(model, render, pair, learned)
+    if kind == learned:
+        return controller
+    return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)
 
 
-class IBVSController(Controller):
-    """Image-based visual servoing (Chaumette and Hutchinson 2006): SIFT matches between the
-    current and the target image on the object, filtered by a RANSAC homography, drive the
-    camera with ``v = -gain L^+ e`` (the interaction matrix ``L`` at a constant depth, the
-    object's median depth in the current view); the twist is applied for one unit of time."""
-
-    name = "ibvs"
-
-    def __init__(self, K: np.ndarray, gain: float = 0.5, min_matches: int = 6) -> None:
-        import cv2
-
-        self.K = np.asarray(K, dtype=np.float64)
-        self.gain = gain
-        self.min_matches = min_matches
-        self.sift = cv2.SIFT_create()
-        self.matcher = cv2.BFMatcher(cv2.NORM_L2)
-
-    def _features(self, view: View):
-        import cv2
-
-        gray = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY)
-        mask = cv2.dilate(view.mask.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
-        return self.sift.detectAndCompute(gray, mask)
-
-    def matches(self, current: View, target: View) -> tuple[np.ndarray, np.ndarray] | None:
-        """Inlier pixel pairs ``(N, 2)`` current, target; ``None`` if too few."""
-        import cv2
-
-        keys_current, desc_current = self._features(current)
-        keys_target, desc_target = self._features(target)
-        if (
-            desc_current is None
-            or desc_target is None
-            or len(keys_current) < 2
-            or len(keys_target) < 2
-        ):
-            return None
-        pairs = [
-            m
-            for m, n in (
-                p for p in self.matcher.knnMatch(desc_current, desc_target, k=2) if len(p) == 2
-            )
-            if m.distance < 0.75 * n.distance
-        ]
-        if len(pairs) < self.min_matches:
-            return None
-        points_current = np.float32([keys_current[m.queryIdx].pt for m in pairs])
-        points_target = np.float32([keys_target[m.trainIdx].pt for m in pairs])
-        _, inliers = cv2.findHomography(points_current, points_target, cv2.RANSAC, 3.0)
-        if inliers is None or inliers.sum() < self.min_matches:
-            return None
-        keep = inliers.ravel().astype(bool)
-        # OpenCV keypoints sit on integer pixel centres; the package's pixel centres are at +0.5
-        return points_current[keep] + 0.5, points_target[keep] + 0.5
-
-    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
-        depth = object_distance(current)
-        found = self.matches(current, target)
-        if depth is None or found is None:
-            return None
-        focal, center = self.K[0, 0], self.K[:2, 2]
-        x, y = ((found[0] - center) / focal).T
-        error = ((found[0] - found[1]) / focal).reshape(-1)
-        zero, inverse_depth = np.zeros_like(x), np.full_like(x, 1.0 / depth)
-        rows_x = np.stack([-inverse_depth, zero, x * inverse_depth, x * y, -(1 + x * x), y], -1)
-        rows_y = np.stack([zero, -inverse_depth, y * inverse_depth, 1 + y * y, -x * y, -x], -1)
-        interaction = np.stack([rows_x, rows_y], 1).reshape(-1, 6)
-        velocity = -self.gain * np.linalg.pinv(interaction) @ error
-        rotation = axis_angle_to_matrix(torch.from_numpy(velocity[3:]).double())
-        step = rotation_translation_to_transform(rotation, torch.from_numpy(velocity[:3]).double())
-        return (torch.from_numpy(current.T_world_cam).double() @ step).float().numpy()
+__all__ = [
+    "CONTROLLERS",
+    "Command",
+    "Controller",
+    "FeatureStage",
+    "HybridController",
+    "IBVSStage",
+    "LearnedController",
+    "OracleController",
+    "StageController",
+    "make_controller",
+    "reduce_view",
+]

@@ -3,14 +3,15 @@
 File format (JSON, ``format: wbvs-servo-episodes/1``)::
 
     {"format": "wbvs-servo-episodes/1",
-     "scene": {"image_size": 64, "fov_deg": 45.0, "object_position": [0.55, 0.0]},
+     "scene": {"image_size": 256, "fov_deg": 45.0, "object_position": [0.55, 0.0]},
      "episodes": [{"id": 0, "object_id": "003_cracker_box",
                    "q_start": [7 joint angles, rad], "q_target": [7 joint angles, rad],
                    "T_world_cam_start": 4x4, "T_world_cam_target": 4x4}, ...]}
 
 Poses are OpenCV wrist-camera poses in the robot base (= world) frame, metres; the object rests
-unrotated on the table at ``object_position``. ``q_*`` are the joint angles that put the camera
-there (checked against the poses on load).
+unrotated on the table at ``object_position``. ``image_size`` and ``fov_deg`` are the one wrist
+camera that every controller sees (``servo --image-size`` overrides the size). ``q_*`` are the
+joint angles that put the camera there (checked against the poses on load).
 """
 
 import json
@@ -62,7 +63,8 @@ def generate_episodes(
 ) -> list[Episode]:
     """``per_object`` episodes per object: camera poses on the hemisphere around the object
     (looking at its centre, roll uniform), kept if IK reaches them, paired so that the start-to-
-    target rotation lies in ``baseline_deg`` (spread uniformly over that range)."""
+    target rotation lies in ``baseline_deg`` (spread uniformly over that range, within 10 deg
+    of each wanted value)."""
     generator = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
     episodes: list[Episode] = []
@@ -89,7 +91,8 @@ def generate_episodes(
                         poses[i, :3, :3].expand(len(reachable), 3, 3), poses[reachable, :3, :3]
                     )
                 )
-                gap, j = (angles - float(goal)).abs().min(0)
+                outside = (angles < baseline_deg[0]) | (angles > baseline_deg[1])
+                gap, j = (angles - float(goal)).abs().masked_fill(outside, math.inf).min(0)
                 if gap < best_gap:
                     best, best_gap = (i, reachable[int(j)]), float(gap)
                 if best_gap < 2.0:
@@ -132,6 +135,21 @@ def _check_transform(value, where: str) -> None:
         raise EpisodeError(f"{where} must end with the row [0, 0, 0, 1]")
 
 
+def _scene_config(fields: dict, path: Path) -> RobotSceneConfig:
+    known = set(RobotSceneConfig.__dataclass_fields__)
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise EpisodeError(
+            f"{path}: unknown scene key(s) {unknown}; a scene has only {sorted(known)}"
+        )
+    try:
+        return RobotSceneConfig(
+            **{**fields, "object_position": tuple(fields.get("object_position", (0.55, 0.0)))}
+        )
+    except (TypeError, ValueError) as error:
+        raise EpisodeError(f"{path}: bad scene ({error})") from error
+
+
 def load_episodes(
     path: str | Path, known_objects: list[str], objects: list[str] | None = None
 ) -> tuple[list[Episode], RobotSceneConfig]:
@@ -150,16 +168,13 @@ def load_episodes(
         raise EpisodeError(f"{path} is not JSON: {error}") from error
     if content.get("format") != FORMAT:
         raise EpisodeError(f"{path}: 'format' must be {FORMAT!r}")
-    scene_fields = content.get("scene", {})
-    scene = RobotSceneConfig(
-        **{
-            **scene_fields,
-            "object_position": tuple(scene_fields.get("object_position", (0.55, 0.0))),
-        }
-    )
-    episodes = []
+    scene = _scene_config(content.get("scene", {}), path)
+    episodes, seen = [], set()
     for index, raw in enumerate(content.get("episodes", [])):
         where = f"{path.name} episode {raw.get('id', index)}"
+        if raw.get("id") in seen:
+            raise EpisodeError(f"{where}: the id is used twice; give every episode its own id")
+        seen.add(raw.get("id"))
         missing = {
             "id",
             "object_id",

@@ -1,6 +1,7 @@
 """Servo metrics: ADD (metres) and PCS_eps (share of episodes with ADD below eps)."""
 
 import numpy as np
+import torch
 from torch import Tensor
 
 from ..geometry import geodesic_angle, transform_invert, transform_points
@@ -14,6 +15,22 @@ def add_metric(
     seen_final = transform_points(transform_invert(T_world_cam_final), points_world)
     seen_target = transform_points(transform_invert(T_world_cam_target), points_world)
     return (seen_final - seen_target).norm(dim=-1).mean(-1)
+
+
+def add_s_metric(
+    T_world_cam_final: Tensor, T_world_cam_target: Tensor, points_world: Tensor
+) -> Tensor:
+    """ADD-S ``(B,)`` (the symmetric-object metric of PoseCNN's paper): the mean distance from
+    each object point seen from the final camera to the nearest point seen from the target."""
+    from scipy.spatial import cKDTree
+
+    seen_final = transform_points(transform_invert(T_world_cam_final), points_world)
+    seen_target = transform_points(transform_invert(T_world_cam_target), points_world)
+    distances = [
+        cKDTree(target.double().numpy()).query(final.double().numpy())[0].mean()
+        for final, target in zip(seen_final, seen_target, strict=True)
+    ]
+    return torch.tensor(distances, dtype=seen_final.dtype)
 
 
 def pose_errors(T_world_cam_final: Tensor, T_world_cam_target: Tensor) -> tuple[Tensor, Tensor]:

@@ -1,5 +1,5 @@
-"""Writing a servo benchmark run: per-episode CSV, summary JSON, Table-I-style markdown,
-PCS-vs-tolerance plot and trajectory strips."""
+"""Writing a servo benchmark run: per-episode CSV, summary JSON, markdown tables (per object,
+per initial rotation band), PCS-vs-tolerance plot and labelled trajectory strips."""
 
 import csv
 import json
@@ -11,25 +11,53 @@ import numpy as np
 from .loop import EpisodeResult
 from .metrics import pcs
 
-CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name != "views"]
+CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
+NUMERIC = {
+    "episode_id": int,
+    "steps": int,
+    "backoffs": int,
+    **{
+        name: float
+        for name in CSV_FIELDS
+        if name.endswith(("_ms", "_deg", "_m")) or name in ("add", "add_s", "start_add")
+    },
+}
 TOLERANCES = np.linspace(0.0, 0.10, 101)
+PCS_EPS = (0.01, 0.03, 0.05)
+BANDS_DEG = ((0, 30), (30, 60), (60, 120), (120, 180))
 
 
-def read_results(path: Path) -> list[dict]:
-    """Rows of an ``episodes.csv`` (numbers parsed), or ``[]`` if it does not exist yet."""
+class ResultsFileError(ValueError):
+    """An ``episodes.csv`` damaged somewhere other than its last row."""
+
+
+def read_results(path: Path, repair: bool = False) -> list[dict]:
+    """Rows of an ``episodes.csv`` (numbers parsed), or ``[]`` if it does not exist yet. A
+    half-written last row (a killed run) is dropped, and with ``repair`` cut from the file.
+    Columns that an older version did not write read as NaN (numbers) or ``""``."""
     if not path.is_file():
         return []
-    with open(path) as handle:
-        rows = list(csv.DictReader(handle))
-    numeric = {
-        "episode_id": int,
-        "steps": int,
-        "add": float,
-        "rotation_error_deg": float,
-        "translation_error_m": float,
-        "baseline_deg": float,
-    }
-    return [{k: numeric.get(k, str)(v) for k, v in row.items()} for row in rows]
+    with open(path, newline="") as handle:
+        text = handle.read()
+    reader = csv.DictReader(text.splitlines())
+    rows = list(reader)
+    written = [k for k in CSV_FIELDS if k in (reader.fieldnames or [])]
+    legacy = {k: (float("nan") if k in NUMERIC else "") for k in CSV_FIELDS if k not in written}
+    parsed = []
+    for number, row in enumerate(rows):
+        try:
+            if None in row or any(row.get(k) in (None, "") for k in written if k != "stages"):
+                raise ValueError("missing fields")
+            parsed.append(legacy | {k: NUMERIC.get(k, str)(row[k]) for k in written})
+        except ValueError as error:
+            if number < len(rows) - 1:
+                raise ResultsFileError(
+                    f"{path} row {number + 2} is damaged ({error}): delete that row to resume"
+                ) from error
+            if repair:
+                kept = text.splitlines(keepends=True)[: number + 1]
+                path.write_text("".join(kept))
+    return parsed
 
 
 def append_result(path: Path, result: EpisodeResult) -> None:
@@ -39,122 +67,200 @@ def append_result(path: Path, result: EpisodeResult) -> None:
         writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
         if new:
             writer.writeheader()
-        writer.writerow({k: v for k, v in asdict(result).items() if k != "views"})
+        row = asdict(result)
+        writer.writerow({k: row[k] for k in CSV_FIELDS})
 
 
-def summarise(rows: list[dict], eps: float = 0.03) -> dict:
-    """Per object and overall: PCS_eps, mean and median ADD, errors, steps, failures."""
+def strict(row: dict) -> bool:
+    """Strict success: final camera within 1 cm and 1 deg of the target camera."""
+    return row["translation_error_m"] < 0.01 and row["rotation_error_deg"] < 1.0
 
-    def block(selected: list[dict]) -> dict:
-        add = np.array([r["add"] for r in selected])
-        return {
-            "episodes": len(selected),
-            f"pcs_{eps}": float(pcs(add, eps)),
-            "add_mean": float(add.mean()),
-            "add_median": float(np.median(add)),
-            "rotation_error_deg_median": float(
-                np.median([r["rotation_error_deg"] for r in selected])
-            ),
-            "translation_error_m_median": float(
-                np.median([r["translation_error_m"] for r in selected])
-            ),
-            "steps_mean": float(np.mean([r["steps"] for r in selected])),
-            "ik_failed": sum(r["status"] == "ik_failed" for r in selected),
-            "lost_object": sum(r["status"] == "lost_object" for r in selected),
-        }
 
-    objects = sorted({r["object_id"] for r in rows})
+def _block(selected: list[dict]) -> dict:
+    add = np.array([r["add"] for r in selected])
+    steps = sum(r["steps"] for r in selected)
+    coarse = sum(r["stages"].count("C") for r in selected)
+    per_step = {
+        key: sum(r[f"{key}_ms"] for r in selected) / max(steps, 1)
+        for key in ("render", "estimate", "ik")
+    }
+    coarse_estimate = sum(r["coarse_estimate_ms"] for r in selected) / max(coarse, 1)
+    step_ms = per_step["render"] + per_step["estimate"] + per_step["ik"]
     return {
-        "per_object": {o: block([r for r in rows if r["object_id"] == o]) for o in objects},
-        "overall": block(rows),
-        "eps": eps,
+        "episodes": len(selected),
+        **{f"pcs_{eps}": float(pcs(add, eps)) for eps in PCS_EPS},
+        "strict_success": float(np.mean([strict(r) for r in selected])),
+        "add_mean": float(add.mean()),
+        "add_median": float(np.median(add)),
+        "add_s_mean": float(np.mean([r["add_s"] for r in selected])),
+        "rotation_error_deg_median": float(np.median([r["rotation_error_deg"] for r in selected])),
+        "translation_error_m_median": float(
+            np.median([r["translation_error_m"] for r in selected])
+        ),
+        "steps_mean": float(steps / len(selected)),
+        "coarse_steps_mean": float(coarse / len(selected)),
+        "fallbacks": sum(r["stages"].count("FC") for r in selected),
+        "backoffs": sum(r["backoffs"] for r in selected),
+        "ik_failed": sum(r["status"] == "ik_failed" for r in selected),
+        "lost_object": sum(r["status"] == "lost_object" for r in selected),
+        "converged": sum(r["status"] == "converged" for r in selected),
+        "render_ms": per_step["render"],
+        "estimate_ms": per_step["estimate"],
+        "ik_ms": per_step["ik"],
+        "coarse_step_ms": per_step["render"] + coarse_estimate + per_step["ik"],
+        "loop_hz": 1000.0 / step_ms if step_ms > 0 else float("nan"),
     }
 
 
-def write_reports(out: Path, rows: list[dict], controller: str, eps: float = 0.03) -> dict:
-    summary = summarise(rows, eps)
+def summarise(rows: list[dict]) -> dict:
+    """Per object, per initial rotation band and overall: PCS_0.01/0.03/0.05, strict success,
+    ADD and ADD-S, errors, steps, back-offs, failures and time per step (ms) with the loop
+    rate. ``coarse_step_ms`` is render + coarse estimate + IK of a coarse step."""
+    objects = sorted({r["object_id"] for r in rows})
+    bands = {}
+    for low, high in BANDS_DEG:
+        inside = [
+            r for r in rows if low <= r["baseline_deg"] < high or r["baseline_deg"] == high == 180
+        ]
+        if inside:
+            bands[f"{low}-{high}"] = _block(inside)
+    return {
+        "per_object": {o: _block([r for r in rows if r["object_id"] == o]) for o in objects},
+        "per_band_deg": bands,
+        "overall": _block(rows),
+    }
+
+
+TABLE_COLUMNS = [
+    ("episodes", "{}", "episodes"),
+    ("PCS_0.01", "{:.2f}", "pcs_0.01"),
+    ("PCS_0.03", "{:.2f}", "pcs_0.03"),
+    ("PCS_0.05", "{:.2f}", "pcs_0.05"),
+    ("strict", "{:.2f}", "strict_success"),
+    ("ADD mean (cm)", "{:.2f}", "add_mean", 100),
+    ("ADD median (cm)", "{:.2f}", "add_median", 100),
+    ("ADD-S mean (cm)", "{:.2f}", "add_s_mean", 100),
+    ("rot. err. median (deg)", "{:.2f}", "rotation_error_deg_median"),
+    ("steps", "{:.1f}", "steps_mean"),
+    ("back-offs", "{}", "backoffs"),
+    ("IK failed", "{}", "ik_failed"),
+]
+
+
+def markdown_table(blocks: dict[str, dict], first: str) -> str:
+    """One row per block (a summary ``_block``) with the columns of ``TABLE_COLUMNS``."""
+    import pandas as pd
+
+    table = pd.DataFrame(
+        [
+            {first: name}
+            | {
+                column[0]: column[1].format(
+                    block[column[2]] * (column[3] if len(column) > 3 else 1)
+                )
+                for column in TABLE_COLUMNS
+            }
+            for name, block in blocks.items()
+        ]
+    )
+    return table.to_markdown(index=False, disable_numparse=True)
+
+
+def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
+    summary = summarise(rows)
     summary["controller"] = controller
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    key = f"pcs_{eps}"
-    columns = [
-        ("episodes", "{}", "episodes"),
-        (f"PCS_{eps}", "{:.2f}", key),
-        ("ADD mean (m)", "{:.4f}", "add_mean"),
-        ("ADD median (m)", "{:.4f}", "add_median"),
-        ("rot. err. median (deg)", "{:.1f}", "rotation_error_deg_median"),
-        ("steps", "{:.1f}", "steps_mean"),
-        ("IK failed", "{}", "ik_failed"),
-    ]
-    lines = [
-        "| object | " + " | ".join(c[0] for c in columns) + " |",
-        "|---" * (len(columns) + 1) + "|",
-    ]
-    for name, block in [*summary["per_object"].items(), ("overall", summary["overall"])]:
-        lines.append(
-            f"| {name} | " + " | ".join(fmt.format(block[k]) for _, fmt, k in columns) + " |"
-        )
-    (out / "table.md").write_text(f"Controller: {controller}\n\n" + "\n".join(lines) + "\n")
+    overall = summary["overall"]
+    timing = (
+        f"Time per step (ms): render {overall['render_ms']:.1f}, estimate "
+        f"{overall['estimate_ms']:.1f}, IK {overall['ik_ms']:.1f}; loop "
+        f"{overall['loop_hz']:.1f} Hz; a coarse step {overall['coarse_step_ms']:.1f} ms."
+    )
+    text = "\n\n".join(
+        [
+            f"Controller: {controller}",
+            markdown_table({**summary["per_object"], "overall": overall}, "object"),
+            markdown_table(summary["per_band_deg"], "initial rotation (deg)"),
+            timing,
+        ]
+    )
+    (out / "table.md").write_text(text + "\n")
     plot_pcs(out / "pcs.png", {controller: np.array([r["add"] for r in rows])})
     return summary
 
 
 def plot_pcs(path: Path, adds: dict[str, np.ndarray]) -> None:
-    """PCS over ADD tolerances 0-10 cm, one curve per controller."""
+    """PCS over ADD tolerances 0-10 cm, one curve per run; the legend sits outside the axes so
+    that it hides no curve, and each curve has its own line style."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(4.5, 3.2))
-    for name, add in adds.items():
-        axis.plot(TOLERANCES * 100, pcs(add, TOLERANCES), label=name)
+    styles = ["-", "--", "-.", ":"]
+    figure, axis = plt.subplots(figsize=(6.4, 3.4))
+    for index, (name, add) in enumerate(adds.items()):
+        axis.plot(
+            TOLERANCES * 100, pcs(add, TOLERANCES), styles[index % len(styles)], label=name, lw=1.6
+        )
     axis.set_xlabel("ADD tolerance (cm)")
     axis.set_ylabel("PCS")
     axis.set_ylim(0, 1.02)
     axis.grid(alpha=0.3)
-    axis.legend()
+    axis.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
 
 
-def save_strip(path: Path, result: EpisodeResult, frames: int = 4) -> None:
-    """Target, start, an intermediate and the final wrist image side by side."""
+def save_strip(path: Path, result: EpisodeResult, frames: int = 8, size: int = 128) -> None:
+    """Target, start and up to ``frames - 2`` steps (evenly chosen, the last always) side by
+    side at ``size`` px, each labelled with its step and ADD."""
     import cv2
 
-    views = result.views
-    chosen = (
-        [views[0], views[1]]
-        + ([views[len(views) // 2 + 1]] if len(views) > 3 else [])
-        + [views[-1]]
-    )
-    strip = np.concatenate([v.rgb for v in chosen[:frames]], axis=1)
+    steps = len(result.views) - 2
+    chosen = np.unique(np.linspace(1, steps, min(steps, frames - 2)).round().astype(int))
+    tiles = [(result.views[0], "target"), (result.views[1], "start")] + [
+        (result.views[1 + i], f"step {i}") for i in (chosen if steps else [])
+    ]
+    adds = [None] + list(result.step_adds)
+    images = []
+    for index, (view, label) in enumerate(tiles):
+        image = cv2.resize(view.rgb, (size, size), interpolation=cv2.INTER_AREA)
+        add = adds[0 if index == 0 else (1 if index == 1 else 1 + chosen[index - 2])]
+        for row, text in enumerate([label] + ([] if add is None else [f"ADD {100 * add:.1f} cm"])):
+            origin = (3, 12 + 12 * row)
+            cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 2)
+            cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1)
+        images.append(image)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(strip, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(images, axis=1), cv2.COLOR_RGB2BGR))
 
 
-def compare_runs(run_dirs: list[Path], out: Path, eps: float = 0.03) -> str:
-    """Table I: PCS_eps and mean ADD per object (rows) and controller run (columns), plus a
-    PCS-vs-tolerance plot of all runs; written to ``out/summary.md`` and ``out/pcs.png``."""
+def compare_runs(run_dirs: list[Path], out: Path) -> str:
+    """Table I: one row per run (its overall figures), then PCS_0.03 per object (rows) and run
+    (columns), and a PCS-vs-tolerance plot of all runs; written to ``out/summary.md`` and
+    ``out/pcs.png``."""
+    import pandas as pd
+
     runs = {d.name: read_results(d / "episodes.csv") for d in run_dirs}
     runs = {name: rows for name, rows in runs.items() if rows}
     if not runs:
         raise FileNotFoundError(f"no episodes.csv under {[str(d) for d in run_dirs]}")
-    summaries = {name: summarise(rows, eps) for name, rows in runs.items()}
+    summaries = {name: summarise(rows) for name, rows in runs.items()}
+    overall = markdown_table({n: s["overall"] for n, s in summaries.items()}, "run")
     objects = sorted({o for s in summaries.values() for o in s["per_object"]})
-    header = "| object | " + " | ".join(f"{n} PCS_{eps} | {n} ADD (m)" for n in runs) + " |"
-    lines = [header, "|---" * (1 + 2 * len(runs)) + "|"]
-    for name in [*objects, "overall"]:
-        cells = []
-        for summary in summaries.values():
-            block = summary["overall"] if name == "overall" else summary["per_object"].get(name)
-            cells += (
-                ["-", "-"]
-                if block is None
-                else [f"{block[f'pcs_{eps}']:.2f}", f"{block['add_mean']:.4f}"]
-            )
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    table = "\n".join(lines) + "\n"
+    per_object = pd.DataFrame(
+        {
+            name: [
+                f"{s['per_object'][o]['pcs_0.03']:.2f}" if o in s["per_object"] else "-"
+                for o in objects
+            ]
+            for name, s in summaries.items()
+        },
+        index=objects,
+    ).to_markdown(disable_numparse=True)
+    table = f"{overall}\n\nPCS_0.03 per object:\n\n{per_object}\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.md").write_text(table)
     plot_pcs(

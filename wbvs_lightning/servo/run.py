@@ -1,16 +1,77 @@
 """``python -m wbvs_lightning servo``: run a controller over an episodes file into
-``results/servo/<run>/``; an interrupted run resumes from the episodes already written."""
+``results/servo/<run>/``. The folder records its identity (controller, checkpoint and episodes
+file with their sha256, camera, loop settings); an interrupted run resumes from the episodes
+already written, and only into a folder of the same identity."""
 
+import hashlib
+import json
+from dataclasses import asdict
 from pathlib import Path
 
 from tqdm import tqdm
 
-from ..sim.assets import load_objects
+from ..sim.assets import available_objects, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene
-from .controllers import LearnedController, make_controller
-from .episodes import load_episodes
-from .loop import run_episode
+from .controllers import DEFAULT_FINE, HybridController, LearnedController, make_controller
+from .episodes import PACKAGED, EpisodeError, load_episodes
+from .loop import LoopConfig, run_episode
 from .report import append_result, read_results, save_strip, write_reports
+
+IDENTITY_FILE = "identity.json"
+
+
+class ServoRunError(ValueError):
+    """An output folder that belongs to another run."""
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def episodes_path(episodes_file: str | Path) -> Path:
+    """The episodes file as given, else the packaged file of that name."""
+    path = Path(episodes_file)
+    return path if path.is_file() or not (PACKAGED / path.name).is_file() else PACKAGED / path.name
+
+
+def checkpoint_run_name(checkpoint: str | Path) -> str:
+    """``<logger name>-<version>-<file stem>`` of ``runs/<name>/<version>/checkpoints/x.ckpt``."""
+    path = Path(checkpoint)
+    parts = path.parts
+    if len(parts) >= 4 and parts[-2] == "checkpoints":
+        return f"{parts[-4]}-{parts[-3]}-{path.stem}"
+    return path.stem
+
+
+def default_out(controller: str, episodes_file: str | Path, checkpoint=None) -> Path:
+    """``results/servo/<controller>[_<checkpoint's run name>]_<episodes stem>``."""
+    run = f"_{checkpoint_run_name(checkpoint)}" if checkpoint is not None else ""
+    return Path("results/servo") / f"{controller}{run}_{Path(episodes_file).stem}"
+
+
+def check_identity(out: Path, identity: dict) -> None:
+    """Write ``identity`` into a new folder; refuse a folder whose recorded identity differs
+    (naming the first differing key) or that holds episodes without one."""
+    path = out / IDENTITY_FILE
+    if not path.is_file():
+        if (out / "episodes.csv").is_file():
+            raise ServoRunError(
+                f"{out} holds episodes but no {IDENTITY_FILE} (an older run): pass another --out"
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(identity, indent=1))
+        return
+    recorded = json.loads(path.read_text())
+    for key in sorted(set(recorded) | set(identity)):
+        if recorded.get(key) != identity.get(key):
+            raise ServoRunError(
+                f"{out} holds another run ({key}: {recorded.get(key)!r} there, "
+                f"{identity.get(key)!r} now): pass another --out, or delete the folder"
+            )
 
 
 def run_benchmark(
@@ -19,37 +80,60 @@ def run_benchmark(
     out: Path,
     checkpoint: str | Path | None = None,
     asset_root: str | None = None,
-    max_steps: int = 8,
-    strips: int = 3,
+    loop: LoopConfig | None = None,
+    strips: int = 1,
     progress: bool = True,
     objects: list[str] | None = None,
+    image_size: int | None = None,
+    fine: str = DEFAULT_FINE,
+    handover_deg: float = 10.0,
+    handover_m: float = 0.03,
 ) -> dict:
-    """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv``; rewrite
-    the reports at the end."""
-    from ..sim.assets import available_objects, resolve_asset_root
-
+    """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
+    scene's one wrist camera (``image_size`` overrides its size), saving a trajectory strip of
+    the first ``strips`` episodes of each object; rewrite the reports at the end. Everything is
+    checked before the first episode runs."""
+    loop = loop or LoopConfig()
+    source = episodes_path(episodes_file)
     episodes, scene_config = load_episodes(
-        episodes_file, available_objects(resolve_asset_root(asset_root)), objects
+        source, available_objects(resolve_asset_root(asset_root)), objects
     )
-    controller = make_controller(
-        controller_kind, checkpoint, scene_config.K.numpy()
-    )  # checks first
-    if isinstance(controller, LearnedController):
-        scene_config = scene_config.rendered_as(controller.render)
+    scene_config = scene_config.with_image_size(image_size)
+    K = scene_config.K.numpy()
+    controller = make_controller(controller_kind, checkpoint, K, fine, handover_deg, handover_m)
+    learned = controller.coarse if isinstance(controller, HybridController) else controller
+    if isinstance(learned, LearnedController):
+        learned.check_camera(scene_config.fov_deg)
+    identity = {
+        "controller": controller.name,
+        "checkpoint": None if checkpoint is None else str(checkpoint),
+        "checkpoint_sha256": None if checkpoint is None else sha256_of(Path(checkpoint)),
+        "episodes": str(source),
+        "episodes_sha256": sha256_of(source),
+        "camera": asdict(scene_config),
+        "loop": asdict(loop),
+        "fine": fine if isinstance(controller, HybridController) else None,
+        "handover": [handover_deg, handover_m]
+        if isinstance(controller, HybridController)
+        else None,
+    }
+    check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
     kinematics = PandaKinematics()
     assets = {
         a.object_id: a for a in load_objects(sorted({e.object_id for e in episodes}), asset_root)
     }
-    out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "episodes.csv"
-    done = {row["episode_id"] for row in read_results(csv_path)}
+    done = {row["episode_id"] for row in read_results(csv_path, repair=True)}
     scenes: dict[str, PandaScene] = {}
     todo = [e for e in episodes if e.id not in done]
     for episode in tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True):
         asset = assets[episode.object_id]
         scene = scenes.setdefault(episode.object_id, PandaScene(asset, scene_config))
-        result = run_episode(episode, asset, scene, kinematics, controller, max_steps)
+        result = run_episode(episode, asset, scene, kinematics, controller, loop)
         append_result(csv_path, result)
-        if episode.id < strips:
+        if [e.id for e in episodes if e.object_id == episode.object_id].index(episode.id) < strips:
             save_strip(out / "trajectories" / f"episode_{episode.id:03d}.png", result)
     return write_reports(out, read_results(csv_path), controller.name)
+
+
+__all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark"]

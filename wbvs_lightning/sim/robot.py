@@ -75,6 +75,7 @@ class PandaKinematics:
         self.lower, self.upper = limits[0], limits[1]
         self.retries, self.max_iterations = retries, max_iterations
         self.position_tolerance, self.rotation_tolerance = position_tolerance, rotation_tolerance
+        self._joint_offsets, self._fixed_after = _serial_offsets(self.chain)
 
     def hand_pose(self, q: torch.Tensor) -> torch.Tensor:
         """``T_base_hand`` ``(B, 4, 4)`` for joint angles ``(B, 7)``."""
@@ -86,7 +87,22 @@ class PandaKinematics:
 
     def solve(self, T_base_hand: torch.Tensor, q_seed: torch.Tensor | None = None) -> IKResult:
         """Joint angles reaching ``T_base_hand`` ``(B, 4, 4)``: retries from ``q_seed`` (if given)
-        and random configurations; of the converged solutions, the one nearest ``q_seed``."""
+        and random configurations; of the converged solutions, the one nearest ``q_seed``.
+        A pose whose solve breaks down (a singular system inside the solver) is reported as
+        unreachable, not raised."""
+        try:
+            return self._solve(T_base_hand, q_seed)
+        except torch.linalg.LinAlgError:
+            if len(T_base_hand) == 1:
+                q = torch.tensor(HOME_Q) if q_seed is None else q_seed.float().reshape(-1)[:7]
+                inf = torch.tensor([math.inf])
+                return IKResult(q[None].clone(), torch.tensor([False]), inf, inf.clone())
+            parts = [self.solve(pose[None], q_seed) for pose in T_base_hand]
+            return IKResult(
+                *(torch.cat([getattr(p, f) for p in parts]) for f in IKResult.__dataclass_fields__)
+            )
+
+    def _solve(self, T_base_hand: torch.Tensor, q_seed: torch.Tensor | None) -> IKResult:
         import pytorch_kinematics as pk
 
         batch = T_base_hand.shape[0]
@@ -131,26 +147,128 @@ class PandaKinematics:
         """IK for a desired OpenCV wrist-camera pose ``(B, 4, 4)``."""
         return self.solve(T_base_cam @ torch.linalg.inv(T_HAND_CAM), q_seed)
 
+    def hand_pose_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``T_base_hand`` ``(4, 4)`` and the geometric Jacobian ``(6, 7)`` (rows: linear, then
+        angular velocity of the hand in the base frame) of one joint vector ``(7,)``, in float64
+        numpy: the fast path of ``solve_camera_local``."""
+        transform = np.eye(4)
+        origins, axes = [], []
+        for offset, angle in zip(self._joint_offsets, q, strict=True):
+            transform = transform @ offset
+            origins.append(transform[:3, 3].copy())
+            axes.append(transform[:3, 2].copy())  # every Panda joint turns about its local z
+            c, s = math.cos(angle), math.sin(angle)
+            transform = transform @ np.array(
+                [[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64
+            )
+        transform = transform @ self._fixed_after
+        axes_array = np.array(axes)
+        linear = np.cross(axes_array, transform[:3, 3] - np.array(origins))
+        return transform, np.concatenate([linear.T, axes_array.T])
+
+    def solve_camera_local(
+        self,
+        T_base_cam: np.ndarray,
+        q_seed: np.ndarray,
+        max_iterations: int = 100,
+        damping: float = 1e-3,
+    ) -> tuple[np.ndarray, bool]:
+        """Damped least-squares IK for one camera pose ``(4, 4)`` from ``q_seed`` ``(7,)``,
+        staying on the seed's branch (the joints clamped to their limits after every step):
+        returns ``q`` and whether it reaches the pose within the solver's tolerances. Iterates
+        to 1/100 of them, so that servo steps far below the tolerances are still taken."""
+        goal = np.asarray(T_base_cam, dtype=np.float64) @ self._hand_cam_inverse
+        lower, upper = self.lower.double().numpy(), self.upper.double().numpy()
+        q = np.clip(np.asarray(q_seed, dtype=np.float64), lower, upper)
+        for _ in range(max_iterations):
+            hand, jacobian = self.hand_pose_and_jacobian(q)
+            error = np.concatenate(
+                [goal[:3, 3] - hand[:3, 3], _rotation_vector(goal[:3, :3] @ hand[:3, :3].T)]
+            )
+            position_error, rotation_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
+            if (
+                position_error < 0.01 * self.position_tolerance
+                and rotation_error < 0.01 * self.rotation_tolerance
+            ):
+                break
+            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping * np.eye(6), error)
+            q = np.clip(q + step, lower, upper)
+        hand, _ = self.hand_pose_and_jacobian(q)
+        position_error = np.linalg.norm(goal[:3, 3] - hand[:3, 3])
+        rotation_error = np.linalg.norm(_rotation_vector(goal[:3, :3] @ hand[:3, :3].T))
+        reached = (
+            position_error < self.position_tolerance and rotation_error < self.rotation_tolerance
+        )
+        return q, bool(reached)
+
+    @property
+    def _hand_cam_inverse(self) -> np.ndarray:
+        return np.linalg.inv(T_HAND_CAM.double().numpy())
+
     def _within_limits(self, q: torch.Tensor) -> torch.Tensor:
         return ((q >= self.lower - 1e-4) & (q <= self.upper + 1e-4)).all(-1)
 
 
+def _serial_offsets(chain) -> tuple[list[np.ndarray], np.ndarray]:
+    """The chain as ``T = O_1 Rz(q_1) ... O_7 Rz(q_7) F``: the fixed transform before each
+    revolute joint (its parents' fixed joints folded in) and the fixed one after the last."""
+    offsets, pending = [], np.eye(4)
+    for frame in chain._serial_frames:
+        for part in (frame.joint.offset, frame.link.offset):
+            if part is not None:
+                pending = pending @ part.get_matrix()[0].double().numpy()
+        if frame.joint.joint_type == "revolute":
+            if not np.allclose(frame.joint.axis.numpy(), [0, 0, 1]):
+                raise ValueError(f"joint of {frame.name} does not turn about z")
+            offsets.append(pending)
+            pending = np.eye(4)
+    return offsets, pending
+
+
+def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """Axis times angle ``(3,)`` of a ``(3, 3)`` rotation (float64 numpy)."""
+    angle = math.acos(float(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
+    axis = np.array(
+        [
+            rotation[2, 1] - rotation[1, 2],
+            rotation[0, 2] - rotation[2, 0],
+            rotation[1, 0] - rotation[0, 1],
+        ]
+    )
+    if angle < 1e-6:
+        return 0.5 * axis
+    if angle > math.pi - 1e-4:  # near pi the antisymmetric part vanishes: use the diagonal
+        column = int(np.argmax(np.diag(rotation)))
+        axis = (rotation[:, column] + np.eye(3)[column]) / math.sqrt(
+            2 * (1 + rotation[column, column])
+        )
+        return axis * angle
+    return axis * angle / (2 * math.sin(angle))
+
+
 @dataclass(frozen=True)
 class RobotSceneConfig:
-    """The servo scene: camera resolution and field of view, object placement on the table."""
+    """The servo scene: the wrist camera's resolution and field of view (one camera for every
+    controller), the object's placement on the table."""
 
-    image_size: int = 64
+    image_size: int = 256
     fov_deg: float = 45.0
     object_position: tuple[float, float] = (0.55, 0.0)
+
+    def __post_init__(self) -> None:
+        if not 16 <= self.image_size <= 2048:
+            raise ValueError(f"image_size={self.image_size!r} must be 16..2048 px")
+        if not 1.0 <= self.fov_deg <= 150.0:
+            raise ValueError(f"fov_deg={self.fov_deg!r} must be degrees in [1, 150]")
+        if len(self.object_position) != 2:
+            raise ValueError(f"object_position={self.object_position!r} must be (x, y) metres")
 
     @property
     def K(self) -> torch.Tensor:
         return intrinsics_from_fov(math.radians(self.fov_deg), self.image_size, self.image_size)
 
-    def rendered_as(self, render) -> "RobotSceneConfig":
-        """The same scene with the wrist camera rendering as ``render`` (a ``RenderConfig``)
-        does, so a learned controller sees images like those it was trained on."""
-        return replace(self, image_size=render.render_size, fov_deg=render.fov_deg)
+    def with_image_size(self, image_size: int | None) -> "RobotSceneConfig":
+        return self if image_size is None else replace(self, image_size=image_size)
 
 
 class PandaScene:

@@ -1,0 +1,399 @@
+"""Fine stages: classical visual servoing on the full wrist-camera views (RGB, mask, depth).
+
+Each stage maps the current and the target view to the camera pose to move to next (OpenCV
+camera, world frame), or ``None`` when it cannot see enough to act; a hybrid controller then
+falls back to its coarse stage. Pixel centres follow ``geometry.camera`` (``+0.5``); OpenCV
+keypoints sit on integer centres and are shifted once, in ``_keypoints``.
+
+- ``FeatureStage``: SIFT matches on the object, back-projected with both depth images, aligned
+  in 3D by RANSAC + Kabsch (position-based servoing on matched points).
+- ``PhotometricStage``: photometric direct visual servoing (Collewet and Marchand 2011): the
+  error is the intensity difference on the object's region, the interaction matrix comes from
+  image gradients and depth, and each look takes one Levenberg-Marquardt step.
+- ``IBVSStage``: the paper's IBVS baseline, SIFT matches filtered by a RANSAC homography and
+  ``v = -gain L^+ e`` at a constant depth.
+- ``StageChain``: stages tried in order (``features+photometric``).
+"""
+
+import math
+
+import numpy as np
+import torch
+
+from ..geometry import (
+    axis_angle_to_matrix,
+    points_to_rigid_transform,
+    rotation_translation_to_transform,
+    twist_to_transform,
+)
+from ..sim.scene import View
+
+
+def object_distance(view: View) -> float | None:
+    """Median depth (m) of the visible object, or ``None`` if it is not seen."""
+    if not view.mask.any():
+        return None
+    return float(np.median(view.depth[view.mask]))
+
+
+def point_interaction(x: np.ndarray, y: np.ndarray, inverse_depth: np.ndarray) -> np.ndarray:
+    """``(N, 2, 6)`` interaction matrices of image points at normalised coordinates ``(N,)``
+    and inverse depths: ``d(x, y)/dt = L [v, w]`` for the camera's twist in its own frame."""
+    zero = np.zeros_like(x)
+    rows_x = np.stack([-inverse_depth, zero, x * inverse_depth, x * y, -(1 + x * x), y], -1)
+    rows_y = np.stack([zero, -inverse_depth, y * inverse_depth, 1 + y * y, -x * y, -x], -1)
+    return np.stack([rows_x, rows_y], 1)
+
+
+def _move(current: View, T_cur_next: torch.Tensor) -> np.ndarray:
+    """``T_world_next`` (float32 numpy) from a move ``T_cur_next`` in the current camera frame."""
+    return (torch.from_numpy(current.T_world_cam).double() @ T_cur_next.double()).float().numpy()
+
+
+class FineStage:
+    """A fine stage: ``next_camera_pose`` from the current and the target view, or ``None``."""
+
+    name = "fine"
+    settled = True  # whether a small move of this stage's may end the episode
+
+    def reset(self) -> None:
+        """Forget the last episode."""
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        raise NotImplementedError
+
+
+class TargetCache:
+    """One value per target view: the target stays the same object for a whole episode."""
+
+    def __init__(self, make) -> None:
+        self.make, self.key, self.value = make, None, None
+
+    def __call__(self, view: View):
+        if self.key is not view:
+            self.key, self.value = view, self.make(view)
+        return self.value
+
+
+class _SiftMatcher:
+    """SIFT keypoints on the (dilated) object mask and Lowe-ratio matches between two views."""
+
+    def __init__(self, ratio: float, contrast_threshold: float) -> None:
+        import cv2
+
+        self.ratio = ratio
+        self.sift = cv2.SIFT_create(contrastThreshold=contrast_threshold)
+        self.matcher = cv2.BFMatcher(cv2.NORM_L2)
+        self.target_features = TargetCache(self.features)
+
+    def features(self, view: View) -> tuple[np.ndarray, np.ndarray | None]:
+        """Keypoint pixels ``(N, 2)`` in the package convention and descriptors ``(N, 128)``."""
+        import cv2
+
+        gray = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY)
+        mask = cv2.dilate(view.mask.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
+        keys, descriptors = self.sift.detectAndCompute(gray, mask)
+        return _keypoints(keys), descriptors
+
+    def match(self, current: View, target: View) -> tuple[np.ndarray, np.ndarray]:
+        """Matched pixels ``(M, 2)`` in the current and the target view (``M`` may be 0)."""
+        points_current, desc_current = self.features(current)
+        points_target, desc_target = self.target_features(target)
+        if (
+            desc_current is None
+            or desc_target is None
+            or min(len(desc_current), len(desc_target)) < 2
+        ):
+            return np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32)
+        pairs = [
+            p[0]
+            for p in self.matcher.knnMatch(desc_current, desc_target, k=2)
+            if len(p) == 2 and p[0].distance < self.ratio * p[1].distance
+        ]
+        index_current = np.array([m.queryIdx for m in pairs], dtype=np.int64)
+        index_target = np.array([m.trainIdx for m in pairs], dtype=np.int64)
+        return points_current[index_current], points_target[index_target]
+
+
+def _keypoints(keys) -> np.ndarray:
+    # OpenCV keypoints sit on integer pixel centres; the package's pixel centres are at +0.5
+    return np.array([k.pt for k in keys], dtype=np.float32).reshape(-1, 2) + 0.5
+
+
+def back_project(view: View, pixels: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points ``(N, 3)`` of ``(N, 2)`` pixels from the view's depth, and which of
+    them lie on the object (mask set, depth positive)."""
+    columns = np.clip(pixels[:, 0].astype(np.int64), 0, view.depth.shape[1] - 1)
+    rows = np.clip(pixels[:, 1].astype(np.int64), 0, view.depth.shape[0] - 1)
+    depth = view.depth[rows, columns].astype(np.float64)
+    valid = view.mask[rows, columns] & (depth > 0)
+    rays = np.concatenate([pixels, np.ones((len(pixels), 1))], 1) @ np.linalg.inv(K).T
+    return rays * depth[:, None], valid
+
+
+class FeatureStage(FineStage):
+    """SIFT matches on the object, back-projected with the current and the target depth images,
+    aligned in 3D: RANSAC over 3-point Kabsch fits, a Kabsch refit on the inliers, then the
+    reprojection error of the target's inlier points in the current image minimised, gives
+    ``T_cur_tar`` and so the target camera pose. It acts only on evidence: at least
+    ``min_inliers`` inliers within ``inlier_m`` metres, a share ``min_inlier_share`` of the
+    matches; otherwise ``None``."""
+
+    name = "features"
+
+    def __init__(
+        self,
+        K: np.ndarray,
+        min_inliers: int = 8,
+        min_inlier_share: float = 0.25,
+        inlier_m: float = 0.005,
+        ratio: float = 0.8,
+        contrast_threshold: float = 0.02,
+        iterations: int = 256,
+        seed: int = 0,
+    ) -> None:
+        self.K = np.asarray(K, dtype=np.float64)
+        self.min_inliers, self.min_inlier_share = min_inliers, min_inlier_share
+        self.inlier_m, self.iterations, self.seed = inlier_m, iterations, seed
+        self.matcher = _SiftMatcher(ratio, contrast_threshold)
+        self.inliers = 0  # of the last estimate, for reports and tests
+
+    def relative_pose(self, current: View, target: View) -> torch.Tensor | None:
+        """``T_cur_tar`` ``(4, 4)`` float64, or ``None`` without enough 3D-consistent matches."""
+        pixels_current, pixels_target = self.matcher.match(current, target)
+        points_current, valid_current = back_project(current, pixels_current, self.K)
+        points_target, valid_target = back_project(target, pixels_target, self.K)
+        valid = valid_current & valid_target
+        self.inliers = 0
+        if valid.sum() < max(self.min_inliers, 3):
+            return None
+        a = torch.from_numpy(points_current[valid])
+        b = torch.from_numpy(points_target[valid])
+        generator = torch.Generator().manual_seed(self.seed)
+        samples = torch.stack(
+            [torch.randperm(len(a), generator=generator)[:3] for _ in range(self.iterations)]
+        )
+        candidates = points_to_rigid_transform(a[samples], b[samples])
+        inliers = self._inliers(candidates, a, b)
+        best = inliers[inliers.sum(1).argmax()]
+        for _ in range(2):  # refit on the inliers, then recount
+            if best.sum() < 3:
+                return None
+            transform = points_to_rigid_transform(a[best], b[best])
+            best = self._inliers(transform[None], a, b)[0]
+        self.inliers = int(best.sum())
+        if self.inliers < self.min_inliers or self.inliers < self.min_inlier_share * len(a):
+            return None
+        return self._reprojection_fit(
+            transform, b[best].numpy(), pixels_current[valid][best.numpy()]
+        )
+
+    def _reprojection_fit(
+        self, T_a_b: torch.Tensor, points_b: np.ndarray, pixels_a: np.ndarray
+    ) -> torch.Tensor:
+        """``T_a_b`` refined to minimise the reprojection error of frame ``b``'s 3D points in
+        image ``a`` (Levenberg-Marquardt from the 3D fit): image positions are more precise
+        than depths."""
+        import cv2
+
+        rvec, _ = cv2.Rodrigues(T_a_b[:3, :3].numpy())
+        tvec = T_a_b[:3, 3].numpy().reshape(3, 1).copy()
+        ok, rvec, tvec = cv2.solvePnP(
+            points_b, pixels_a.astype(np.float64), self.K, None, rvec, tvec, True
+        )
+        if not ok:
+            return T_a_b
+        rotation = torch.from_numpy(cv2.Rodrigues(rvec)[0])
+        return rotation_translation_to_transform(rotation, torch.from_numpy(tvec.reshape(3)))
+
+    def _inliers(self, transforms: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        predicted = b @ transforms[:, :3, :3].transpose(1, 2) + transforms[:, None, :3, 3]
+        return (predicted - a).norm(dim=-1) < self.inlier_m
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        T_cur_tar = self.relative_pose(current, target)
+        return None if T_cur_tar is None else _move(current, T_cur_tar)
+
+
+class PhotometricStage(FineStage):
+    """Photometric direct visual servoing (Collewet and Marchand 2011) on the object's region.
+
+    Both views are reduced to ``image_size`` px grey levels and blurred, coarse to fine, by half
+    the pixel offset of the two object masks (between ``blur_px`` and ``max_blur_px``). The
+    error is ``e = I - I*`` on the pixels of the target's or the current object mask (dilated); each
+    pixel's interaction row is ``-(grad I)^T L_x`` with ``L_x`` the point interaction matrix at
+    the pixel's depth, averaged between the current and the target image (the ESM form, which
+    widens the basin). One look gives one Levenberg-Marquardt step
+    ``v = -(H + mu diag H)^-1 L^T e`` with ``H = L^T L``, as a camera twist for unit time; ``mu``
+    is halved when the mean squared error fell since the last look and doubled when it rose.
+    ``settled`` (may end the episode) only while the error falls at the finest blur. ``None``
+    when the masks overlap too little (intersection over union below ``min_overlap``)."""
+
+    name = "photometric"
+
+    def __init__(
+        self,
+        K: np.ndarray,
+        image_size: int = 256,
+        blur_px: float = 1.0,
+        mu: float = 0.01,
+        min_overlap: float = 0.3,
+        dilate_px: int = 4,
+        max_blur_px: float = 8.0,
+    ) -> None:
+        self.K_full = np.asarray(K, dtype=np.float64)
+        self.image_size, self.blur_px, self.max_blur_px = image_size, blur_px, max_blur_px
+        self.mu0, self.min_overlap, self.dilate_px = mu, min_overlap, dilate_px
+        self.target_image = TargetCache(self._prepare)
+        self.reset()
+
+    def reset(self) -> None:
+        self.mu, self.last_cost, self.settled = self.mu0, math.inf, False
+
+    def _prepare(self, view: View) -> dict[str, np.ndarray]:
+        """Grey image, mask and depth (the object's median where nothing is drawn) at
+        ``image_size``."""
+        import cv2
+
+        size = self.image_size
+        gray = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255
+        gray = cv2.resize(gray, (size, size), interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(view.mask.astype(np.uint8), (size, size), cv2.INTER_NEAREST) > 0
+        depth = cv2.resize(view.depth, (size, size), interpolation=cv2.INTER_NEAREST)
+        fallback = object_distance(view) or 1.0
+        depth = np.where(depth > 0, depth, fallback).astype(np.float64)
+        focal = self.K_full[0, 0] * size / view.rgb.shape[1]
+        return {"gray": gray, "mask": mask, "depth": depth, "focal": focal}
+
+    @staticmethod
+    def _smoothed(image: dict[str, np.ndarray], blur_px: float) -> dict[str, np.ndarray]:
+        """The grey image blurred by ``blur_px`` and its gradients (grey levels per normalised
+        image unit)."""
+        import cv2
+
+        gray = cv2.GaussianBlur(image["gray"], (0, 0), blur_px)
+        gradient = [cv2.Sobel(gray, cv2.CV_64F, *d, ksize=3) / 8 for d in ((1, 0), (0, 1))]
+        return {
+            **image,
+            "gray": gray.astype(np.float64),
+            "gradient": np.stack(gradient, -1) * image["focal"],
+        }
+
+    def _interaction(self, image: dict[str, np.ndarray], x, y, rows) -> np.ndarray:
+        """``(N, 6)`` photometric interaction rows ``-(I_x L_x + I_y L_y)`` at normalised
+        coordinates ``x``, ``y`` of the selected pixels ``rows``."""
+        gradient = image["gradient"][rows]
+        L = point_interaction(x, y, 1.0 / image["depth"][rows])
+        return -(gradient[:, :, None] * L).sum(1)
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        import cv2
+
+        now, goal = self._prepare(current), self.target_image(target)
+        union, overlap = now["mask"] | goal["mask"], now["mask"] & goal["mask"]
+        if not overlap.any() or overlap.sum() < self.min_overlap * union.sum():
+            return None
+        # coarse to fine: blur by half the offset of the two objects, so the basin covers it
+        offset = np.linalg.norm(
+            np.argwhere(now["mask"]).mean(0) - np.argwhere(goal["mask"]).mean(0)
+        )
+        blur = float(np.clip(0.5 * offset, self.blur_px, self.max_blur_px))
+        now, goal = self._smoothed(now, blur), self._smoothed(goal, blur)
+        kernel = np.ones((2 * self.dilate_px + 1,) * 2, np.uint8)
+        rows = cv2.dilate(union.astype(np.uint8), kernel) > 0
+        size = self.image_size
+        v, u = np.nonzero(rows)
+        x = (u + 0.5 - size / 2) / goal["focal"]
+        y = (v + 0.5 - size / 2) / goal["focal"]
+        interaction = 0.5 * (
+            self._interaction(now, x, y, rows) + self._interaction(goal, x, y, rows)
+        )
+        error = now["gray"][rows] - goal["gray"][rows]
+        cost = float(error @ error) / len(error)
+        self.settled = cost < self.last_cost and blur <= self.blur_px
+        self.mu = self.mu * 0.5 if cost < self.last_cost else self.mu * 2.0
+        self.last_cost = cost
+        hessian = interaction.T @ interaction
+        velocity = -np.linalg.solve(
+            hessian + self.mu * np.diag(np.diag(hessian)), interaction.T @ error
+        )
+        return _move(current, twist_to_transform(torch.from_numpy(velocity)))
+
+
+class IBVSStage(FineStage):
+    """Image-based visual servoing (Chaumette and Hutchinson 2006), the paper's baseline: SIFT
+    matches on the object filtered by a RANSAC homography drive the camera with
+    ``v = -gain L^+ e`` (the interaction matrix ``L`` at a constant depth, the object's median
+    depth in the current view); the twist is applied for one unit of time."""
+
+    name = "ibvs"
+
+    def __init__(
+        self, K: np.ndarray, gain: float = 0.5, min_matches: int = 6, ratio: float = 0.75
+    ) -> None:
+        self.K = np.asarray(K, dtype=np.float64)
+        self.gain, self.min_matches = gain, min_matches
+        self.matcher = _SiftMatcher(ratio, contrast_threshold=0.04)
+
+    def matches(self, current: View, target: View) -> tuple[np.ndarray, np.ndarray] | None:
+        """Inlier pixel pairs ``(N, 2)`` current, target; ``None`` if too few."""
+        import cv2
+
+        points_current, points_target = self.matcher.match(current, target)
+        if len(points_current) < self.min_matches:
+            return None
+        _, inliers = cv2.findHomography(points_current, points_target, cv2.RANSAC, 3.0)
+        if inliers is None or inliers.sum() < self.min_matches:
+            return None
+        keep = inliers.ravel().astype(bool)
+        return points_current[keep], points_target[keep]
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        depth = object_distance(current)
+        found = self.matches(current, target)
+        if depth is None or found is None:
+            return None
+        focal, center = self.K[0, 0], self.K[:2, 2]
+        x, y = ((found[0] - center) / focal).T
+        error = ((found[0] - found[1]) / focal).reshape(-1)
+        interaction = point_interaction(x, y, np.full_like(x, 1.0 / depth)).reshape(-1, 6)
+        velocity = -self.gain * np.linalg.pinv(interaction) @ error
+        rotation = axis_angle_to_matrix(torch.from_numpy(velocity[3:]).double())
+        step = rotation_translation_to_transform(rotation, torch.from_numpy(velocity[:3]).double())
+        return _move(current, step)
+
+
+class StageChain(FineStage):
+    """Fine stages tried in order on each look: the first that can act does."""
+
+    def __init__(self, *stages) -> None:
+        self.stages = stages
+        self.name = "+".join(stage.name for stage in stages)
+
+    def reset(self) -> None:
+        for stage in self.stages:
+            stage.reset()
+
+    @property
+    def settled(self) -> bool:
+        return all(stage.settled for stage in self.stages)
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        for stage in self.stages:
+            pose = stage.next_camera_pose(current, target)
+            if pose is not None:
+                return pose
+        return None
+
+
+def features_then_photometric(K: np.ndarray) -> StageChain:
+    """SIFT + depth where the object shows enough texture, photometric servoing elsewhere."""
+    return StageChain(FeatureStage(K), PhotometricStage(K))
+
+
+FINE_STAGES = {
+    "features": FeatureStage,
+    "photometric": PhotometricStage,
+    "ibvs": IBVSStage,
+    "features+photometric": features_then_photometric,
+}
