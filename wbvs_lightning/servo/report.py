@@ -107,7 +107,9 @@ def _block(selected: list[dict]) -> dict:
         "render_ms": per_step["render"],
         "estimate_ms": per_step["estimate"],
         "ik_ms": per_step["ik"],
-        "coarse_step_ms": per_step["render"] + coarse_estimate + per_step["ik"],
+        "coarse_step_ms": (
+            per_step["render"] + coarse_estimate + per_step["ik"] if coarse else float("nan")
+        ),
         "loop_hz": 1000.0 / step_ms if step_ms > 0 else float("nan"),
     }
 
@@ -198,7 +200,8 @@ def plot_pcs(path: Path, adds: dict[str, np.ndarray]) -> None:
     import matplotlib.pyplot as plt
 
     styles = ["-", "--", "-.", ":"]
-    figure, axis = plt.subplots(figsize=(6.4, 3.4))
+    width = 4.5 + 0.07 * max(len(name) for name in adds)  # room for the legend beside
+    figure, axis = plt.subplots(figsize=(width, 3.4))
     for index, (name, add) in enumerate(adds.items()):
         axis.plot(
             TOLERANCES * 100, pcs(add, TOLERANCES), styles[index % len(styles)], label=name, lw=1.6
