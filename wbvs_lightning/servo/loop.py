@@ -102,7 +102,9 @@ def reach(
     if reached:
         return solution, float(fractions[0])
     solved = kinematics.solve_camera(poses.float(), torch.from_numpy(q).float())
-    for index in torch.nonzero(solved.success).flatten().tolist():
+    reachable = torch.nonzero(solved.success).flatten()
+    if len(reachable):
+        index = int(reachable[0])  # the largest fraction the restarting solver reaches
         return solved.q[index].double().numpy(), float(fractions[index])
     for pose, fraction in zip(poses[1:].numpy(), fractions[1:].tolist(), strict=True):
         solution, reached = kinematics.solve_camera_local(pose, q)
