@@ -74,7 +74,8 @@ def estimate_relative_pose(
 
     The target feature is fixed (computed once by the caller); the descent runs on all starts at
     once, projecting the quaternion to unit norm (and the translation to zero when
-    ``rotation_only``) after every step.
+    ``rotation_only``) after every step; its sign is made canonical once, after the descent, so
+    that Adam's moments keep matching the parameter they were accumulated for.
     """
     if isinstance(transformer, GroupTransformer) and config.closed_form:
         points = transformer.as_points
@@ -96,8 +97,8 @@ def estimate_relative_pose(
             pose = torch.cat([translation, quaternion], -1)
             feature_energy(transformer, f_src_rep, f_tar_rep, pose).sum().backward()
             optimizer.step()
-            with torch.no_grad():
-                quaternion.copy_(quaternion_canonical(quaternion))
+            with torch.no_grad():  # back to unit norm; the sign is left to Adam's moments
+                quaternion.div_(quaternion.norm(dim=-1, keepdim=True).clamp_min(1e-12))
     with torch.no_grad():
         pose = torch.cat([translation, quaternion_canonical(quaternion)], -1).detach()
         energy = feature_energy(transformer, f_src_rep, f_tar_rep, pose).view(batch, starts)
