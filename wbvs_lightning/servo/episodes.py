@@ -3,7 +3,7 @@
 File format (JSON, ``format: wbvs-servo-episodes/1``)::
 
     {"format": "wbvs-servo-episodes/1",
-     "scene": {"image_size": 256, "fov_deg": 45.0, "object_position": [0.55, 0.0]},
+     "scene": {"image_size": 384, "fov_deg": 45.0, "object_position": [0.55, 0.0]},
      "episodes": [{"id": 0, "object_id": "003_cracker_box",
                    "q_start": [7 joint angles, rad], "q_target": [7 joint angles, rad],
                    "T_world_cam_start": 4x4, "T_world_cam_target": 4x4}, ...]}

@@ -251,7 +251,7 @@ class RobotSceneConfig:
     """The servo scene: the wrist camera's resolution and field of view (one camera for every
     controller), the object's placement on the table."""
 
-    image_size: int = 256
+    image_size: int = 384
     fov_deg: float = 45.0
     object_position: tuple[float, float] = (0.55, 0.0)
 
