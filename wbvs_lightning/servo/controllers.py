@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.pairs import PairConfig, prepare_views, prepared_to_pair
+from ..data.pairs import PairConfig, prepare_views
 from ..geometry import pose7_to_transform, quaternion_to_matrix, rotation_translation_to_transform
 from ..sim.scene import RenderConfig, View
 from .fine import (
@@ -144,40 +144,43 @@ class LearnedController(Controller):
                 "scene has the training field of view"
             )
 
-    def relative_pose(self, current: View, target: View) -> tuple[torch.Tensor, dict] | None:
-        """The model's ``p`` ``(7,)`` float64 of the current to the target image, and the
-        prepared pair; ``None`` if the object is not seen in either view."""
+    def relative_pose(self, current: View, target: View) -> tuple[torch.Tensor, dict, dict] | None:
+        """The model's ``p`` ``(7,)`` float64 of the current to the target image, and the two
+        prepared views (``prepare_views``, on the CPU); ``None`` if the object is not seen in
+        either view. Only the images reach the model, so no pair labels are made."""
         if not current.mask.any() or not target.mask.any():
             return None
-        # both views anonymous (identity poses): only the images reach the model
-        src, tar = self._prepare(current), dict(self.prepared_target(target))
-        target_features = tar.pop("features", None)
-        sample = prepared_to_pair(src, tar, 0, self.render, self.pair)
+        src, tar = self._prepare(current), self.prepared_target(target)
         with torch.no_grad():
-            if target_features is None:
-                pose = self.model.predict_pose({k: v[None] for k, v in sample.items()})
-            else:
+            if "features" in tar:
                 features = self.model.features(src["image"][None])
-                pose = self.model.pose_from_features(features, target_features)
-        return pose[0].double().cpu(), {key: value.cpu() for key, value in sample.items()}
+                pose = self.model.pose_from_features(features, tar["features"])
+            else:
+                batch = {"image_src": src["image"][None], "image_tar": tar["image"][None]}
+                pose = self.model.predict_pose(batch)
+
+        def on_cpu(view: dict) -> dict:
+            return {key: value.cpu() for key, value in view.items() if key != "features"}
+
+        return pose[0].double().cpu(), on_cpu(src), on_cpu(tar)
 
     def command(self, current: View, target: View) -> Command | None:
         found = self.relative_pose(current, target)
         if found is None:
             return None
-        pose, sample = found
+        pose, src, tar = found
         T_world_cam = torch.from_numpy(current.T_world_cam).double()
         if not self.pair.centering:
             return Command((T_world_cam @ pose7_to_transform(pose)).float().numpy(), "coarse")
         distance = object_distance(current)
-        R_world_virtual = T_world_cam[:3, :3] @ sample["centering_src"].double().T
+        R_world_virtual = T_world_cam[:3, :3] @ src["centering"].double().T
         center = T_world_cam[:3, 3] + R_world_virtual[:, 2] * distance
         R_world_virtual_target = R_world_virtual @ quaternion_to_matrix(pose[3:])
-        target_distance = distance * float(sample["scale_tar"] / sample["scale_src"])
+        target_distance = distance * float(tar["scale"] / src["scale"])
         position = center - R_world_virtual_target[:, 2] * target_distance
         T_world_virtual_target = rotation_translation_to_transform(R_world_virtual_target, position)
         undo_centering = rotation_translation_to_transform(
-            sample["centering_tar"].double(), torch.zeros(3)
+            tar["centering"].double(), torch.zeros(3)
         )
         return Command((T_world_virtual_target @ undo_centering).float().numpy(), "coarse")
 
@@ -205,11 +208,13 @@ class HybridController(Controller):
         self.handed_over, self.last_move = False, np.inf
         self.fine.reset()
 
+    def _fine(self, current: View, target: View) -> Command | None:
+        pose = self.fine.next_camera_pose(current, target)
+        return None if pose is None else fine_command(self.fine, pose)
+
     def command(self, current: View, target: View) -> Command | None:
-        if self.handed_over:
-            pose = self.fine.next_camera_pose(current, target)
-            if pose is not None:
-                return fine_command(self.fine, pose)
+        if self.handed_over and (fine := self._fine(current, target)) is not None:
+            return fine
         coarse = self.coarse.command(current, target)
         if coarse is None or self.handed_over:
             return None if coarse is None else Command(coarse.T_world_cam, "coarse", final=False)
@@ -225,9 +230,8 @@ class HybridController(Controller):
         stalled, self.last_move = move >= self.last_move, move
         if move < 1 or stalled:
             self.handed_over = True
-            pose = self.fine.next_camera_pose(current, target)
-            if pose is not None:
-                return fine_command(self.fine, pose)
+            if (fine := self._fine(current, target)) is not None:
+                return fine
         return Command(coarse.T_world_cam, "coarse", final=False)
 
     def unreachable(self, current: View, target: View) -> Command | None:
@@ -236,8 +240,7 @@ class HybridController(Controller):
         if self.handed_over:
             return None
         self.handed_over = True
-        pose = self.fine.next_camera_pose(current, target)
-        return None if pose is None else fine_command(self.fine, pose)
+        return self._fine(current, target)
 
 
 def load_model_from_run(checkpoint: str | Path):
@@ -268,7 +271,6 @@ def load_model_from_run(checkpoint: str | Path):
     return cli.model, cli.datamodule.render, cli.datamodule.pair
 
 
-LEARNED = ("ours", "rpr")
 CONTROLLERS = ("ours", "rpr", "ours+vs", "rpr+vs", "ibvs", "features", "photometric", "oracle")
 DEFAULT_FINE = "features"
 

@@ -150,18 +150,25 @@ def _scene_config(fields: dict, path: Path) -> RobotSceneConfig:
         raise EpisodeError(f"{path}: bad scene ({error})") from error
 
 
+def resolve_episodes_path(path: str | Path) -> Path:
+    """The episodes file as given, else the packaged file of that name; ``EpisodeError`` when
+    neither exists."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    packaged = PACKAGED / path.name
+    if not packaged.is_file():
+        shipped = sorted(p.name for p in PACKAGED.glob("*.json"))
+        raise EpisodeError(f"episodes file {path} not found (packaged files: {shipped})")
+    return packaged
+
+
 def load_episodes(
     path: str | Path, known_objects: list[str], objects: list[str] | None = None
 ) -> tuple[list[Episode], RobotSceneConfig]:
     """Read and check an episodes file, keeping only the episodes of ``objects`` when given;
     ``EpisodeError`` names what is wrong, before any episode runs."""
-    path = Path(path)
-    if not path.is_file():
-        packaged = PACKAGED / path.name
-        if not packaged.is_file():
-            shipped = sorted(p.name for p in PACKAGED.glob("*.json"))
-            raise EpisodeError(f"episodes file {path} not found (packaged files: {shipped})")
-        path = packaged
+    path = resolve_episodes_path(path)
     try:
         content = json.loads(path.read_text())
     except json.JSONDecodeError as error:

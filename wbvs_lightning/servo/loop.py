@@ -13,7 +13,7 @@ from ..sim.robot import PandaKinematics, PandaScene
 from ..sim.scene import View
 from .controllers import Command, Controller
 from .episodes import Episode
-from .metrics import add_metric, add_s_metric, pose_errors
+from .metrics import add_metric, add_s_metric, pose_errors, strict_success
 
 
 @dataclass(frozen=True)
@@ -78,8 +78,7 @@ class EpisodeResult:
 
     @property
     def strict_success(self) -> bool:
-        """Final camera within 1 cm and 1 deg of the target camera."""
-        return self.translation_error_m < 0.01 and self.rotation_error_deg < 1.0
+        return strict_success(self.translation_error_m, self.rotation_error_deg)
 
 
 def reach(

@@ -40,6 +40,12 @@ def pose_errors(T_world_cam_final: Tensor, T_world_cam_target: Tensor) -> tuple[
     return rotation, translation
 
 
+def strict_success(translation_error_m: float, rotation_error_deg: float) -> bool:
+    """Strict success (ViT-VS, Felton et al.): the final camera within 1 cm and 1 deg of the
+    target camera."""
+    return translation_error_m < 0.01 and rotation_error_deg < 1.0
+
+
 def pcs(add: np.ndarray, eps: float | np.ndarray) -> np.ndarray | float:
     """PCS_eps: the share of ``add`` values strictly below each ``eps`` (failed episodes carry
     ``inf``, so they count as misses)."""

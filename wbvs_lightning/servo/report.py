@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .loop import EpisodeResult
-from .metrics import pcs
+from .metrics import pcs, strict_success
 
 CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
 NUMERIC = {
@@ -71,11 +71,6 @@ def append_result(path: Path, result: EpisodeResult) -> None:
         writer.writerow({k: row[k] for k in CSV_FIELDS})
 
 
-def strict(row: dict) -> bool:
-    """Strict success: final camera within 1 cm and 1 deg of the target camera."""
-    return row["translation_error_m"] < 0.01 and row["rotation_error_deg"] < 1.0
-
-
 def _block(selected: list[dict]) -> dict:
     add = np.array([r["add"] for r in selected])
     steps = sum(r["steps"] for r in selected)
@@ -89,7 +84,14 @@ def _block(selected: list[dict]) -> dict:
     return {
         "episodes": len(selected),
         **{f"pcs_{eps}": float(pcs(add, eps)) for eps in PCS_EPS},
-        "strict_success": float(np.mean([strict(r) for r in selected])),
+        "strict_success": float(
+            np.mean(
+                [
+                    strict_success(r["translation_error_m"], r["rotation_error_deg"])
+                    for r in selected
+                ]
+            )
+        ),
         "add_mean": float(add.mean()),
         "add_median": float(np.median(add)),
         "add_s_mean": float(np.mean([r["add_s"] for r in selected])),

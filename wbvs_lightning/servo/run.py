@@ -13,7 +13,7 @@ from tqdm import tqdm
 from ..sim.assets import available_objects, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene
 from .controllers import DEFAULT_FINE, HybridController, LearnedController, make_controller
-from .episodes import PACKAGED, EpisodeError, load_episodes
+from .episodes import EpisodeError, load_episodes, resolve_episodes_path
 from .loop import LoopConfig, run_episode
 from .report import append_result, read_results, save_strip, write_reports
 
@@ -30,12 +30,6 @@ def sha256_of(path: Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-def episodes_path(episodes_file: str | Path) -> Path:
-    """The episodes file as given, else the packaged file of that name."""
-    path = Path(episodes_file)
-    return path if path.is_file() or not (PACKAGED / path.name).is_file() else PACKAGED / path.name
 
 
 def checkpoint_run_name(checkpoint: str | Path) -> str:
@@ -94,7 +88,7 @@ def run_benchmark(
     the first ``strips`` episodes of each object; rewrite the reports at the end. Everything is
     checked before the first episode runs."""
     loop = loop or LoopConfig()
-    source = episodes_path(episodes_file)
+    source = resolve_episodes_path(episodes_file)
     episodes, scene_config = load_episodes(
         source, available_objects(resolve_asset_root(asset_root)), objects
     )
