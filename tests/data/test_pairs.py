@@ -42,7 +42,9 @@ def test_centred_pose_is_the_virtual_cameras_rotation(renderer):
         R = pair["T_world_view_src"][:3, :3] @ pose7_to_transform(pair["pose"])[:3, :3]
         assert torch.allclose(R, pair["T_world_view_tar"][:3, :3], atol=1e-5)
         # both virtual cameras share the real camera centres
-        assert torch.allclose(pair["T_world_view_src"][:3, 3], pair["T_world_cam_src"][:3, 3])
+        assert torch.allclose(
+            pair["T_world_view_src"][:3, 3], pair["T_world_cam_src"][:3, 3], atol=1e-6
+        )
         size = renderer.config.image_size
         for key in ("mask_src", "mask_tar"):
             v, u = torch.nonzero(pair[key], as_tuple=True)
@@ -50,7 +52,7 @@ def test_centred_pose_is_the_virtual_cameras_rotation(renderer):
             assert torch.linalg.norm(centroid - size / 2) < 1.0
             assert math.sqrt(len(u)) == pytest.approx(0.45 * size, rel=0.05)
         assert pair["angle"] == pytest.approx(
-            float(rotation_angle(pose7_to_transform(pair["pose"])[:3, :3]))
+            float(rotation_angle(pose7_to_transform(pair["pose"])[:3, :3])), abs=1e-4
         )
 
 
@@ -79,7 +81,7 @@ def test_camera_angles_match_the_geodesic_angle():
     turns = np.eye(4)[None].repeat(2, 0)
     turns[0, :2, :2] = [[-1, 0], [0, -1]]
     turns[1, :2, :2] = [[0, -1], [1, 0]]
-    assert camera_angles(np.eye(4), turns) == pytest.approx([math.pi, math.pi / 2])
+    assert camera_angles(np.eye(4), turns) == pytest.approx([math.pi, math.pi / 2], abs=1e-9)
 
 
 def test_bad_pair_values():

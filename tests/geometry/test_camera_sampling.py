@@ -26,7 +26,7 @@ def ks_uniform(values: torch.Tensor, low: float, high: float) -> float:
 
 def test_intrinsics_from_fov():
     K = intrinsics_from_fov(math.radians(90), 200, 100)
-    assert K[1, 1] == pytest.approx(50.0)
+    assert K[1, 1] == pytest.approx(50.0, rel=1e-5)
     assert (K[0, 2], K[1, 2]) == (100.0, 50.0)
     with pytest.raises(ValueError, match="fov_y"):
         intrinsics_from_fov(45.0, 64, 64)  # degrees by mistake

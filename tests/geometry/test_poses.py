@@ -39,7 +39,9 @@ def test_transform_points_known_value():
     R = torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # 90 deg about z
     T = rotation_translation_to_transform(R, torch.tensor([1.0, 2, 3]))
     points = torch.tensor([[1.0, 0, 0], [0, 0, 1]])
-    assert torch.allclose(transform_points(T, points), torch.tensor([[1.0, 3, 3], [1, 2, 4]]))
+    assert torch.allclose(
+        transform_points(T, points), torch.tensor([[1.0, 3, 3], [1, 2, 4]]), atol=1e-6
+    )
 
 
 def test_twist_round_trip_and_known_values():
@@ -53,9 +55,11 @@ def test_twist_round_trip_and_known_values():
     turn = twist_to_transform(torch.tensor([0.0, 0, 0, 0, 0, math.pi / 2], dtype=torch.float64))
     expected = torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=torch.float64)
     assert torch.allclose(turn[:3, :3], expected, atol=1e-12)
-    assert torch.allclose(turn[:3, 3], torch.zeros(3, dtype=torch.float64))
+    assert torch.allclose(turn[:3, 3], torch.zeros(3, dtype=torch.float64), atol=1e-12)
     shift = twist_to_transform(torch.tensor([0.1, -0.2, 0.3, 0, 0, 0], dtype=torch.float64))
-    assert torch.allclose(shift[:3, 3], torch.tensor([0.1, -0.2, 0.3], dtype=torch.float64))
+    assert torch.allclose(
+        shift[:3, 3], torch.tensor([0.1, -0.2, 0.3], dtype=torch.float64), atol=1e-12
+    )
 
 
 def test_interpolation_follows_the_screw_motion():

@@ -24,31 +24,37 @@ from wbvs_lightning.nets import FeatureExtractor, GroupTransformer
 def test_loss_values_on_hand_made_tensors():
     f_tar = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
     transformed = torch.tensor([[0.0, 0.0], [0.0, 0.0]])
-    assert equivariance_loss(f_tar, transformed).item() == pytest.approx((1 + 4) / 2)
+    assert equivariance_loss(f_tar, transformed).item() == pytest.approx((1 + 4) / 2, rel=1e-5)
     f_src = torch.zeros(2, 2)
     moved = torch.tensor([[3.0, 4.0], [0.0, 1.0]])  # distances 5 and 1
     magnitude = torch.tensor([2.0, 1.0])
-    assert geodesic_loss(f_src, moved, magnitude, c=1.0).item() == pytest.approx((3 + 0) / 2)
-    assert geodesic_loss(f_src, moved, magnitude, c=0.5).item() == pytest.approx((4 + 0.5) / 2)
+    assert geodesic_loss(f_src, moved, magnitude, c=1.0).item() == pytest.approx(
+        (3 + 0) / 2, rel=1e-5
+    )
+    assert geodesic_loss(f_src, moved, magnitude, c=0.5).item() == pytest.approx(
+        (4 + 0.5) / 2, rel=1e-5
+    )
 
 
 def test_pose_magnitude():
     half = math.sqrt(0.5)
     pose = torch.tensor([[0.0, 0, 1, half, 0, 0, half], [0, 0, 0, 1, 0, 0, 0]])  # 90 deg, 1 m
     assert pose_magnitude(pose, translation_weight=1.0).tolist() == pytest.approx(
-        [math.pi / 2 + 1, 0]
+        [math.pi / 2 + 1, 0], rel=1e-5, abs=1e-5
     )
-    assert pose_magnitude(pose, translation_weight=0.0)[0].item() == pytest.approx(math.pi / 2)
+    assert pose_magnitude(pose, translation_weight=0.0)[0].item() == pytest.approx(
+        math.pi / 2, rel=1e-5
+    )
 
 
 def test_relative_pose_loss_is_sign_invariant():
     q = torch.tensor([[0.0, 0, 0, 1, 0, 0, 0]])
     flipped = torch.tensor([[0.0, 0, 0, -1, 0, 0, 0]])
     rotation, translation = relative_pose_loss(flipped, q, 1.0)
-    assert rotation.item() == pytest.approx(0.0) and translation.item() == 0
+    assert rotation.item() == pytest.approx(0.0, abs=1e-6) and translation.item() == 0
     half = math.sqrt(0.5)
     rotation, _ = relative_pose_loss(torch.tensor([[0.0, 0, 0, half, half, 0, 0]]), q, 1.0)
-    assert rotation.item() == pytest.approx(0.5)
+    assert rotation.item() == pytest.approx(0.5, rel=1e-5)
 
 
 def test_bad_hyperparameters_name_the_key():

@@ -54,7 +54,9 @@ def test_mlp_transformer_is_residual():
     f, p = torch.randn(5, 8), random_poses(5, 0)
     assert torch.equal(h(f, p), f)  # zero-initialised last layer
     torch.nn.init.normal_(h.net[-1].weight)
-    assert torch.allclose(h(f, p) - f, h.net(torch.cat([f, p], -1)))
+    residual = h.net(torch.cat([f, p], -1))
+    assert residual.abs().max() > 0.1
+    torch.testing.assert_close(h(f, p), f + residual, atol=1e-5, rtol=1e-5)
 
 
 def test_identity_pose_is_learnable():

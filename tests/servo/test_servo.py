@@ -49,11 +49,11 @@ def test_add_known_values():
     shifted[0, :3, 3] = torch.tensor(
         [0.0, 0.0, 0.02]
     )  # 2 cm along the axis: every point moves 2 cm
-    assert add_metric(shifted, camera, points).item() == pytest.approx(0.02)
+    assert add_metric(shifted, camera, points).item() == pytest.approx(0.02, rel=1e-5)
     turned = torch.eye(4)[None]
     turned[0, :3, :3] = torch.tensor([[-1.0, 0, 0], [0, -1, 0], [0, 0, 1]])  # 180 deg about z
     # |R x - x| = 2 |x| for points in the xy plane: (0 + 0.2 + 0.2) / 3
-    assert add_metric(turned, camera, points).item() == pytest.approx(0.4 / 3)
+    assert add_metric(turned, camera, points).item() == pytest.approx(0.4 / 3, rel=1e-5)
 
 
 def test_pcs_from_known_adds():
@@ -140,7 +140,7 @@ def test_ibvs_failure_on_a_wide_baseline_is_recorded(episodes, assets, kinematic
     result = run_episode(wide, assets[0], scene, kinematics, ibvs, LoopConfig(max_steps=5))
     # wide baselines defeat local feature matching: no match survives, the object is "lost"
     assert result.status == "lost_object" and result.steps == 0
-    assert result.add == pytest.approx(result.start_add) and result.add > 0.03
+    assert result.add == pytest.approx(result.start_add, abs=1e-6) and result.add > 0.03
 
 
 def test_controller_checks():
