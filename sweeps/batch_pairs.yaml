@@ -6,5 +6,4 @@ sweep:
   grid:
     model.init_args.batch_pairs: [true, false]
     model.init_args.transformer: [wbvs_lightning.nets.MLPTransformer, wbvs_lightning.nets.GroupTransformer]
-    model.init_args.extractor.init_args.feature_dim: [126]
     seed_everything: [0, 1, 2]

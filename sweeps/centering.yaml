@@ -1,11 +1,13 @@
 # python -m wbvs_lightning fit -c sweeps/centering.yaml
-# The main job: the paper's method (ResNet18 f + MLP h, L_equi + lambda L_geo) on segmented,
-# object-centred views filling 0.7 of the frame, trained on every same-object pair of each
-# batch, sized for a 2-core CPU (about 30 min). Group h: add -c sweeps/transformer.yaml;
+# The main job: the paper's method (a Siamese f and an equivariant h trained by L_equi) on
+# segmented, object-centred 128 px views filling 0.7 of the frame, with h an exact group
+# action (K x 3 orthonormal point features, closed-form Procrustes inference) and a
+# MobileNetV3-small trunk, trained on every same-object pair of each batch; sized for a 2-core
+# CPU (about 30 min with the bank build). The paper's ResNet18 + MLP h: add -c sweeps/mlp.yaml;
 # GPU scale: add -c sweeps/gpu.yaml.
 seed_everything: 0
 trainer:
-  max_steps: 2000
+  max_steps: 3000
   val_check_interval: 250
   check_val_every_n_epoch: null
   log_every_n_steps: 25
@@ -38,10 +40,12 @@ model:
     extractor:
       class_path: wbvs_lightning.nets.FeatureExtractor
       init_args:
-        feature_dim: 128
+        feature_dim: 126
+        backbone: mobilenet_v3_small
+        channels_last: true
         weights: null
     transformer:
-      class_path: wbvs_lightning.nets.MLPTransformer
+      class_path: wbvs_lightning.nets.GroupTransformer
     lambda_geo: 1.0
     batch_pairs: true
     geo_scale: 1.0
@@ -55,7 +59,7 @@ data:
   mode: bank
   objects: [002_master_chef_can, 003_cracker_box, 005_tomato_soup_can, 006_mustard_bottle, 009_gelatin_box, 035_power_drill]
   render:
-    image_size: 64
+    image_size: 128
   pair:
     centering: true
     object_size: 0.7

@@ -1,4 +1,4 @@
-# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/transformer.yaml -c sweeps/curriculum.yaml
+# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/curriculum.yaml
 # Group transformer with a baseline curriculum: pairs up to 45 deg apart at first, widening
 # to 180 deg by mid-training (the validation pairs stay wide throughout).
 trainer:

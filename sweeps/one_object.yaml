@@ -1,4 +1,4 @@
-# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/transformer.yaml -c sweeps/one_object.yaml
+# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/one_object.yaml
 # The prototype's setting (one object, where it reached 7.7 deg) under this data's full
 # randomisation (radius, jitter, roll, light, background, occluders): group h, one asymmetric
 # object, 1,200 views, 1,500 steps (about 25 min on 2 cores).

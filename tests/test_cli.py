@@ -10,7 +10,7 @@ import yaml
 from lightning.pytorch.callbacks import Callback
 
 from wbvs_lightning.cli import lightning_cli
-from wbvs_lightning.models import DivergenceError, EquivariantModule, RPRModule
+from wbvs_lightning.models import AbsolutePoseModule, DivergenceError, EquivariantModule, RPRModule
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
@@ -53,9 +53,11 @@ def fit(tmp_path: Path, *extra: str) -> Path:
     [
         [],
         ["-c", str(ROOT / "sweeps" / "rpr.yaml")],
-        ["-c", str(ROOT / "sweeps" / "transformer.yaml"), "--model.init_args.batch_pairs=true"],
+        ["-c", str(ROOT / "sweeps" / "abs_pose.yaml")],
+        ["-c", str(ROOT / "sweeps" / "mlp.yaml")]
+        + ["--data.render.image_size=32", "--trainer.max_steps=3"],
     ],
-    ids=["equivariant", "rpr", "group_batch_pairs"],
+    ids=["group", "rpr", "abs_pose", "mlp"],
 )
 def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
     run = fit(tmp_path, *extra)
@@ -71,7 +73,14 @@ def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
         "val/identity_err_median",
         "val/rot_err_median/003_cracker_box",
     } <= set(metrics)
-    module = RPRModule if "rpr" in " ".join(extra) else EquivariantModule
+    joined = " ".join(extra)
+    module = (
+        RPRModule
+        if "rpr" in joined
+        else AbsolutePoseModule
+        if "abs_pose" in joined
+        else EquivariantModule
+    )
     assert module.__name__ in saved["model"]["class_path"]
 
 
@@ -226,3 +235,20 @@ def test_wandb_logger_works_offline(tmp_path, monkeypatch):
     )
     runs = list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))
     assert len(runs) == 1 and runs[0].stat().st_size > 0
+
+
+def test_seed_everything_changes_the_model_and_data_seed_the_data(tmp_path):
+    """A run's seed is its initialisation (and shuffling); data.seed is its dataset (bank views,
+    val/test pairs, the train pair stream). Both are in the saved config."""
+
+    def build(*extra: str):
+        cli = lightning_cli(["-c", MAIN, "-c", TINY, *run_args(tmp_path), *extra], run=False)
+        first = cli.datamodule.dataset("train")[0]
+        return next(cli.model.parameters()).detach().clone(), first
+
+    weights, pair = build("--seed_everything=0")
+    other_weights, same_pair = build("--seed_everything=1")
+    assert not torch.equal(weights, other_weights)
+    assert torch.equal(pair["image_src"], same_pair["image_src"])
+    _, other_pair = build("--seed_everything=0", "--data.seed=1")
+    assert not torch.equal(pair["image_src"], other_pair["image_src"])

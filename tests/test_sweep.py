@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from wbvs_lightning.cli import ParseOnlyCLI, main
+from wbvs_lightning.cli import main
+from wbvs_lightning.configs import ParseOnlyCLI
 from wbvs_lightning.sweep import (
     SweepError,
     check_command_lines,
@@ -98,7 +99,7 @@ def test_an_unknown_grid_key_fails_before_anything_runs(tmp_path, capsys):
     )
     with pytest.raises(SystemExit) as exit_info:
         main(["sweep", str(path), "--out", str(tmp_path / "runs")])
-    assert "lambda_gep" in str(exit_info.value)
+    assert exit_info.value.code == 2 and "lambda_gep" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()  # nothing launched, no folder made
 
 
@@ -131,7 +132,7 @@ def test_a_sweep_runs_skips_finished_points_resumes_and_records_a_crash(tmp_path
     out = tmp_path / "runs"
     rows = run_sweep(sweep, out)
     assert [r["status"] for r in rows] == ["failed", "finished"]
-    assert "DivergenceError" in rows[0]["error"]
+    assert "exit code 2" in rows[0]["error"] and "training loss is" in rows[0]["error"]
     index = json.loads((out / "my_sweep" / "index.json").read_text())
     assert [r["status"] for r in index] == ["failed", "finished"]
     assert (out / "my_sweep" / "index.csv").is_file()
@@ -164,14 +165,14 @@ def test_a_sweep_runs_skips_finished_points_resumes_and_records_a_crash(tmp_path
     table = capsys.readouterr().out
     assert "| max_loss | seeds | not finished |" in table and "| 1e-09 | 0 | 1 |" in table
     copied = (tmp_path / "ablations" / "my_sweep.csv").read_text()
-    assert "run_dir" not in copied and "DivergenceError" in copied
+    assert "run_dir" not in copied and "training loss is" in copied
 
     with pytest.raises(SweepError, match="other arguments"):  # never overwrite a finished run
         run_sweep(load_sweep(path, overrides=[cache, "trainer.max_steps=4"]), out)
 
 
-def test_jobs_run_points_at_the_same_time(tmp_path):
-    """With --jobs 2 two points overlap (a stand-in for python that only writes a checkpoint)."""
+def fake_fit_python(tmp_path: Path) -> Path:
+    """A stand-in for python whose ``fit`` only writes a checkpoint into the run folder."""
     fake_python = tmp_path / "fake_python"
     fake_python.write_text(
         "#!/usr/bin/env bash\n"
@@ -182,6 +183,31 @@ def test_jobs_run_points_at_the_same_time(tmp_path):
         'touch "$d/checkpoints/last.ckpt"; date +%s.%N > "$d/end"\n'
     )
     fake_python.chmod(0o755)
+    return fake_python
+
+
+def test_a_truncated_index_and_an_edited_config(tmp_path):
+    """A half-written index.json (an older launcher killed while writing) does not stop a
+    relaunch; a config edited since a point ran is not mixed with that point's run."""
+    config = tmp_path / "tiny_copy.yaml"
+    config.write_text(Path(TINY).read_text())
+    path = write_sweep(tmp_path, {"configs": [MAIN, str(config)], "grid": {"seed_everything": [0]}})
+    out, python = tmp_path / "runs", str(fake_fit_python(tmp_path))
+    run_sweep(load_sweep(path), out, python=python)
+    index = out / "my_sweep" / "index.json"
+    index.write_text(index.read_text()[:40])
+    rows = run_sweep(load_sweep(path), out, python=python)
+    assert [row["status"] for row in rows] == ["finished"]
+    assert json.loads(index.read_text())[0]["status"] == "finished"
+    assert not list((out / "my_sweep").glob("*.tmp"))
+    config.write_text(config.read_text() + "seed_everything: 3\n")
+    with pytest.raises(SweepError, match="other contents of"):
+        run_sweep(load_sweep(path), out, python=python)
+
+
+def test_jobs_run_points_at_the_same_time(tmp_path):
+    """With --jobs 2 two points overlap (a stand-in for python that only writes a checkpoint)."""
+    fake_python = fake_fit_python(tmp_path)
     path = write_sweep(tmp_path, {"configs": [MAIN, TINY], "grid": {"seed_everything": [0, 1]}})
     out = tmp_path / "runs"
     rows = run_sweep(load_sweep(path), out, jobs=2, python=str(fake_python))

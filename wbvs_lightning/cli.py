@@ -5,23 +5,18 @@
 """
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
 
-from lightning.pytorch.cli import LightningCLI
+from jsonargparse import ArgumentError
 
-from .data.datamodule import DEFAULT_OBJECTS, PairDataModule
-from .models import RelativePoseModule
+from .configs import LIGHTNING_COMMANDS, lightning_cli
+from .data.datamodule import DEFAULT_OBJECTS
+from .sim.assets import AssetError
 
-LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
-CLI_KWARGS = {
-    "model_class": RelativePoseModule,
-    "subclass_mode_model": True,
-    "datamodule_class": PairDataModule,
-    # the data's EpochSampler shards across ranks itself; the MLP pose descent needs autograd
-    "trainer_defaults": {"use_distributed_sampler": False, "inference_mode": False},
-}
+__all__ = ["lightning_cli", "main"]
 TOOLS = {
     "preview": "save a contact sheet of raw and centred pairs",
     "bench-data": "print rendered pairs per second, online and bank",
@@ -69,62 +64,61 @@ def bench_data(argv: list[str]) -> None:
     run(args.sizes, args.objects, args.pairs, args.workers, args.views_per_object)
 
 
-class WBVSCLI(LightningCLI):
-    """LightningCLI with the values that data and model share linked, not copied."""
-
-    def add_arguments_to_parser(self, parser) -> None:
-        parser.link_arguments("data.render.image_size", "model.init_args.image_size")
-        parser.link_arguments("data.pair.centering", "model.init_args.centred")
-        parser.add_argument(
-            "--sweep",
-            type=dict | None,
-            default=None,
-            help="the grid of python -m wbvs_lightning sweep <file>; fit ignores it",
-        )
-
-
-class ParseOnlyCLI(WBVSCLI):
-    """Parses a command line (without a subcommand) and builds nothing; its ``parser`` then
-    checks further command lines. Parse errors raise instead of exiting."""
-
-    def __init__(self, args: list[str]) -> None:
-        parser_kwargs = {"parser_mode": "omegaconf", "exit_on_error": False}
-        super().__init__(**CLI_KWARGS, parser_kwargs=parser_kwargs, args=args, run=False)
-
-    def instantiate_classes(self) -> None:
-        pass
-
-
-def lightning_cli(argv: list[str] | dict | None = None, run: bool = True) -> WBVSCLI:
-    """Build (and by default run) the LightningCLI on ``argv`` (``fit -c ...``; default
-    ``sys.argv``; or a config dict). With ``run=False`` ``argv`` has no subcommand and nothing
-    is trained."""
-    return WBVSCLI(
-        **CLI_KWARGS,
-        parser_kwargs={"parser_mode": "omegaconf"},
-        save_config_kwargs={"overwrite": True},
-        args=argv,
-        run=run,
-    )
-
-
 def bench_train(argv: list[str]) -> None:
     parser = tool_parser("bench-train")
     parser.add_argument(
         "-c", "--config", action="append", required=True, help="LightningCLI config(s)"
     )
     parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument(
+        "--variants",
+        type=Path,
+        default=None,
+        help="YAML of label: {overrides: [...], threads: N, interop_threads: N}; each is "
+        "measured in its own process and one table compares them",
+    )
+    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    parser.add_argument("--interop-threads", type=int, default=None)
+    parser.add_argument("--json", type=Path, default=None, help="also write the rates here")
     parser.epilog = "Other arguments are LightningCLI overrides, e.g. --data.batch_size=64"
     args, overrides = parser.parse_known_args(argv)
-    from .models.benchmark import measure_training_throughput
+    from .models.benchmark import BenchmarkError, compare_variants, measure_training_throughput
 
     configs = [item for path in args.config for item in ("-c", path)]
+    if args.variants is not None:
+        try:
+            table = compare_variants(args.variants, configs + overrides, args.steps)
+        except BenchmarkError as error:
+            print(f"error: {error}", file=sys.stderr)
+            sys.exit(2)
+        print(table)
+        return
+    import torch
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    if args.interop_threads is not None:
+        torch.set_num_interop_threads(args.interop_threads)
     cli = lightning_cli(configs + overrides, run=False)
-    rates = measure_training_throughput(cli.model, cli.datamodule, args.steps)
+    try:
+        rates = measure_training_throughput(cli.model, cli.datamodule, args.steps)
+    except BenchmarkError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
     data = cli.datamodule
-    print(f"device={rates['device']} image_size={data.image_size} batch={data.batch_size}")
+    rates |= {"image_size": data.image_size, "batch": data.batch_size}
+    rates |= {
+        "threads": torch.get_num_threads(),
+        "interop_threads": torch.get_num_interop_threads(),
+    }
+    print(
+        f"device={rates['device']} image_size={data.image_size} batch={data.batch_size} "
+        f"threads={rates['threads']}/{rates['interop_threads']}"
+    )
     for key in ("data_only", "model_only", "end_to_end"):
-        print(f"  {key:<11} {rates[key]:8.1f} pairs/s")
+        print(f"  {key:<11} {rates[key]:8.1f} pairs/s  {2 * rates[key]:8.1f} img/s")
+    if args.json is not None:
+        args.json.write_text(json.dumps(rates))
 
 
 def report_training(argv: list[str]) -> None:
@@ -282,31 +276,28 @@ def sweep(argv: list[str]) -> None:
 
     from .sweep import SweepError, check_command_lines, load_sweep, run_sweep, wandb_definition
 
-    try:
-        definition = load_sweep(args.file, args.config, args.set)
-        if args.jobs < 1:
-            raise SweepError(f"--jobs={args.jobs} must be >= 1")
-        if args.wandb_export:
-            check_command_lines(definition, args.out)
-            args.wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
-            print(
-                f"wrote {args.wandb_export}; start it with `wandb sweep {args.wandb_export}` and "
-                "run `wandb agent <sweep id>` from the repository root of each machine"
-            )
-            return
-        if args.dry_run:
-            check_command_lines(definition, args.out)
-            for point in definition.points():
-                print(f"{point.name}: fit {' '.join(definition.fit_args(point))}")
-            return
+    definition = load_sweep(args.file, args.config, args.set)
+    if args.jobs < 1:
+        raise SweepError(f"--jobs={args.jobs} must be >= 1")
+    if args.wandb_export:
+        check_command_lines(definition, args.out)
+        args.wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
+        print(
+            f"wrote {args.wandb_export}; start it with `wandb sweep {args.wandb_export}` and "
+            "run `wandb agent <sweep id>` from the repository root of each machine"
+        )
+        return
+    if args.dry_run:
+        check_command_lines(definition, args.out)
+        for point in definition.points():
+            print(f"{point.name}: fit {' '.join(definition.fit_args(point))}")
+        return
 
-        def report(row: dict) -> None:
-            median = row.get("rot_err_median", float("nan"))
-            print(f"[{row['status']}] {row['point']} val median {median:.1f} deg {row['error']}")
+    def report(row: dict) -> None:
+        median = row.get("rot_err_median", float("nan"))
+        print(f"[{row['status']}] {row['point']} val median {median:.1f} deg {row['error']}")
 
-        rows = run_sweep(definition, args.out, args.jobs, on_point=report)
-    except SweepError as error:
-        sys.exit(f"error: {error}")
+    rows = run_sweep(definition, args.out, args.jobs, on_point=report)
     failed = [row["point"] for row in rows if row["status"] != "finished"]
     print(f"index: {args.out / definition.name}/index.csv ({len(rows) - len(failed)} finished)")
     if failed:
@@ -325,13 +316,68 @@ def report_sweep(argv: list[str]) -> None:
         print(f"## {folder.name} ({copied})\n\n{markdown_table(sweep_table(copied))}")
 
 
+PACKAGE_DIR = Path(__file__).resolve().parent
+# what the project raises for inputs a user can fix (config values, assets, episodes, runs)
+USER_ERRORS = (
+    ValueError,
+    FileNotFoundError,
+    PermissionError,
+    MemoryError,
+    FloatingPointError,
+    AssetError,
+)
+
+
+def is_user_error(error: BaseException) -> bool:
+    """One of the project's own checks: a ``USER_ERRORS`` kind raised from this package's code
+    (the innermost frame is here), not from a library underneath."""
+    if not isinstance(error, USER_ERRORS) or error.__traceback__ is None:
+        return False
+    frame = error.__traceback__
+    while frame.tb_next is not None:
+        frame = frame.tb_next
+    return Path(frame.tb_frame.f_code.co_filename).resolve().is_relative_to(PACKAGE_DIR)
+
+
+def user_error_message(error: BaseException) -> str | None:
+    """The one line for ``error``: the project's own check, also where a library (the config
+    parser) wrapped it, or a config parse error; ``None`` for anything unexpected."""
+    chain = []
+    while error is not None and error not in chain:
+        chain.append(error)
+        error = error.__cause__ or error.__context__
+    for cause in reversed(chain):
+        if is_user_error(cause):
+            return " ".join(str(cause).split())
+    if isinstance(chain[0], ArgumentError):
+        return f"{' '.join(str(chain[0]).split())} (see --help)"
+    return None
+
+
 def main(argv: list[str] | None = None) -> None:
+    """Run a command; the project's own errors become one line ``error: ...`` and exit status
+    2 (``--debug`` or ``WBVS_DEBUG=1`` keeps their traceback); other exceptions propagate."""
     from_command_line = argv is None
-    argv = sys.argv[1:] if argv is None else argv
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("WBVS_DEBUG", "") not in ("", "0")
+    argv = [arg for arg in argv if arg != "--debug"]
+    try:
+        run_command(argv, from_command_line)
+    except Exception as error:
+        message = None if debug else user_error_message(error)
+        if message is None:
+            raise
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def run_command(argv: list[str], from_command_line: bool) -> None:
     os.environ.setdefault("WANDB_MODE", "offline")
     # each tool in TOOLS is the function of the same name, with "-" written "_"
     tools = {name: globals()[name.replace("-", "_")] for name in TOOLS}
     if argv and argv[0] in LIGHTNING_COMMANDS:
+        if from_command_line:  # LightningCLI reads sys.argv (its prog name), without --debug
+            sys.argv = [sys.argv[0], *argv]
         lightning_cli(None if from_command_line else argv)
         return
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in tools:

@@ -17,6 +17,7 @@ and ``index.csv`` / ``index.json`` list every point with its status, error and f
 """
 
 import csv
+import hashlib
 import itertools
 import json
 import math
@@ -82,6 +83,14 @@ class Sweep:
 
     def run_dir(self, out: Path, point: Point) -> Path:
         return out / self.name / point.name
+
+    def configs_sha256(self) -> str:
+        """Digest of the contents of the configs every point starts from, so that a point run
+        with an edited config is not taken for the same point."""
+        digest = hashlib.sha256()
+        for path in self.configs:
+            digest.update(path.encode() + b"\0" + Path(path).read_bytes() + b"\0")
+        return digest.hexdigest()
 
     def fit_args(self, point: Point) -> list[str]:
         """The ``fit`` arguments of a point, without the run folder: configs, then the fixed
@@ -167,7 +176,7 @@ def run_location_args(out: Path, sweep: Sweep, point: Point) -> list[str]:
 def check_command_lines(sweep: Sweep, out: Path) -> None:
     """Parse and instantiate every point's command line with the CLI (nothing is trained), so
     an unknown key or bad value fails before anything is launched."""
-    from .cli import ParseOnlyCLI
+    from .configs import ParseOnlyCLI
 
     warnings.filterwarnings("ignore", "LightningCLI's args parameter is intended")
     parser = None
@@ -264,7 +273,13 @@ def run_point(
     resumed = last.is_file()
     if resumed:
         args.append(f"--ckpt_path={last}")
-    state = {"fit_args": fit_args, "status": "running", "resumed": resumed, "started": time.time()}
+    state = {
+        "fit_args": fit_args,
+        "configs_sha256": sweep.configs_sha256(),
+        "status": "running",
+        "resumed": resumed,
+        "started": time.time(),
+    }
     write_point_state(run_dir, state)
     env = dict(os.environ)
     if threads:
@@ -305,15 +320,20 @@ def write_index(folder: Path, rows: list[dict]) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     previous = folder / "index.json"
     names = {row["point"] for row in rows}
-    if previous.is_file():
-        kept = [row for row in json.loads(previous.read_text()) if row["point"] not in names]
-        rows = kept + rows
-    (folder / "index.json").write_text(json.dumps(rows, indent=1))
+    try:
+        earlier = json.loads(previous.read_text()) if previous.is_file() else []
+    except json.JSONDecodeError:  # written by a version that could leave it half-written
+        earlier = []
+    rows = [row for row in earlier if row["point"] not in names] + rows
+    temporary = folder / "index.json.tmp"
+    temporary.write_text(json.dumps(rows, indent=1))
     fields = list(dict.fromkeys(key for row in rows for key in row))
-    with open(folder / "index.csv", "w", newline="") as handle:
+    with open(folder / "index.csv.tmp", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
+    (folder / "index.csv.tmp").replace(folder / "index.csv")
+    temporary.replace(previous)
 
 
 def run_sweep(
@@ -327,6 +347,7 @@ def run_sweep(
     each point, so it is current even if the sweep is stopped."""
     check_command_lines(sweep, out)
     points = sweep.points()
+    digest = sweep.configs_sha256()
     rows = {}
     for point in points:
         run_dir = sweep.run_dir(out, point)
@@ -335,6 +356,11 @@ def run_sweep(
             raise SweepError(
                 f"{run_dir} holds a run with other arguments "
                 f"({' '.join(state.get('fit_args', []))}); pass another --out to keep it"
+            )
+        if state and state.get("configs_sha256") != digest:
+            raise SweepError(
+                f"{run_dir} holds a run made with other contents of {', '.join(sweep.configs)} "
+                "(edited since); pass another --out to keep it"
             )
         rows[point.name] = index_row(sweep, point, run_dir, state)
     lock = threading.Lock()

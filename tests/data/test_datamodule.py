@@ -93,6 +93,30 @@ def test_interrupted_bank_build_is_never_taken_as_complete(tmp_path, monkeypatch
     assert bank.build(progress=False).is_complete
 
 
+def test_a_second_builder_waits_for_the_first_and_a_dead_ones_leftovers_go(assets, tmp_path):
+    import fcntl
+    import threading
+
+    bank = ViewBank(assets[:1], TINY, 4, seed=0, cache_dir=tmp_path)
+    dead = tmp_path / f"{bank.path.name}.partial-999999"  # a builder killed mid-build
+    (dead / "003_cracker_box").mkdir(parents=True)
+    lock_path = tmp_path / f"{bank.path.name}.lock"
+    with open(lock_path, "a+") as held:  # a live builder holds the lock
+        fcntl.flock(held, fcntl.LOCK_EX)
+        held.write("12345")
+        held.flush()
+        builder = threading.Thread(target=bank.build, kwargs={"progress": False})
+        builder.start()
+        builder.join(timeout=1.5)
+        assert builder.is_alive() and not bank.is_complete  # it waits, deleting nothing
+        assert dead.exists()
+    builder.join(timeout=60)
+    assert bank.is_complete and not dead.exists()
+    assert lock_path.read_text() != "12345"  # it names its own pid while it holds the lock
+    second = ViewBank(assets[:1], TINY, 4, seed=0, cache_dir=tmp_path).build(progress=False)
+    assert second.path == bank.path and not list(tmp_path.glob("*.partial-*"))
+
+
 def test_bank_pairs_are_distinct_views_in_range(tmp_path):
     dm = datamodule(
         tmp_path,

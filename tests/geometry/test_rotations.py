@@ -10,10 +10,12 @@ from wbvs_lightning.geometry import (
     geodesic_angle,
     matrix_to_axis_angle,
     matrix_to_quaternion,
+    matrix_to_rotation_6d,
     quaternion_angle,
     quaternion_canonical,
     quaternion_to_matrix,
     random_rotation,
+    rotation_6d_to_matrix,
     rotation_angle,
 )
 
@@ -72,3 +74,19 @@ def test_geodesic_angle_matches_constructed_rotation():
     assert torch.allclose(geodesic_angle(base, other), angles, atol=1e-5)
     qa, qb = matrix_to_quaternion(base), matrix_to_quaternion(other)
     assert torch.allclose(quaternion_angle(qa, -qb), angles, atol=1e-4)
+
+
+def test_rotation_6d_round_trip_and_gram_schmidt():
+    R = random_rotation(500, torch.Generator().manual_seed(3)).double()
+    assert torch.allclose(rotation_6d_to_matrix(matrix_to_rotation_6d(R)), R, atol=1e-6)
+    # any two independent vectors give a rotation whose first column is the first, normalised
+    six = torch.randn(500, 6, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    built = rotation_6d_to_matrix(six)
+    eye = torch.eye(3, dtype=torch.float64).expand_as(built)
+    assert torch.allclose(built.transpose(-1, -2) @ built, eye, atol=1e-10)
+    assert torch.allclose(torch.linalg.det(built), torch.ones(500, dtype=torch.float64))
+    first = six[:, :3] / six[:, :3].norm(dim=-1, keepdim=True)
+    assert torch.allclose(built[:, :, 0], first, atol=1e-10)
+    # scaling either vector, or adding the first to the second, changes nothing
+    moved = torch.cat([2 * six[:, :3], six[:, 3:] + 0.5 * six[:, :3]], -1)
+    assert torch.allclose(rotation_6d_to_matrix(moved), built, atol=1e-10)

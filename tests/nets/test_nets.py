@@ -1,3 +1,4 @@
+import copy
 import math
 
 import pytest
@@ -12,6 +13,7 @@ from wbvs_lightning.geometry import (
 )
 from wbvs_lightning.inference import procrustes
 from wbvs_lightning.nets import (
+    BACKBONES,
     FeatureExtractor,
     GroupTransformer,
     MLPTransformer,
@@ -32,6 +34,28 @@ def test_extractor_shapes_and_errors():
         FeatureExtractor(feature_dim=0)
     with pytest.raises(ValueError, match="backbone='vgg'"):
         FeatureExtractor(backbone="vgg")
+
+
+@pytest.mark.parametrize("backbone", sorted(BACKBONES))
+def test_every_backbone_gives_features_and_channels_last_changes_nothing(backbone):
+    torch.manual_seed(0)
+    plain = FeatureExtractor(feature_dim=9, backbone=backbone).eval()
+    fast = FeatureExtractor(feature_dim=9, backbone=backbone, channels_last=True).eval()
+    fast.load_state_dict(plain.state_dict())
+    images = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(fast(images), plain(images), atol=1e-4, rtol=1e-4)
+    assert plain(images).shape == (2, 9)
+
+
+def test_compiled_trunk_is_kept_out_of_the_state_dict():
+    plain, compiled = FeatureExtractor(feature_dim=9), FeatureExtractor(feature_dim=9, compile=True)
+    assert compiled.state_dict().keys() == plain.state_dict().keys()
+    call = compiled._trunk_call()  # torch.compile is lazy: nothing is compiled here
+    assert call is not compiled.trunk and call._orig_mod is compiled.trunk
+    copied = copy.deepcopy(compiled)
+    assert copied._trunk_call()._orig_mod is copied.trunk  # a copy compiles its own trunk
+    assert plain._trunk_call() is plain.trunk
 
 
 def test_imagenet_weights_go_through_torchvision_loading(monkeypatch):

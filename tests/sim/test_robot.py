@@ -115,3 +115,28 @@ def test_a_solver_breakdown_is_reported_per_pose(kinematics, monkeypatch):
     result = kinematics.solve_camera(poses)
     assert result.success.tolist()[1] is False and len(result.success) == 3
     assert result.success[[0, 2]].any()
+
+
+def test_leaving_the_arm_out_changes_no_pixel_of_the_shipped_episodes(assets):
+    """``render_robot: false`` (the default) is only a saving: over a sample of the shipped
+    episodes' start and target views the images are identical with the arm drawn."""
+    from dataclasses import replace
+
+    from wbvs_lightning.data.datamodule import DEFAULT_OBJECTS
+    from wbvs_lightning.servo.episodes import load_episodes
+
+    episodes, scene = load_episodes("ycb6.json", DEFAULT_OBJECTS, ["003_cracker_box"])
+    small = replace(scene, image_size=96)
+    without = PandaScene(assets[0], small)
+    drawn = PandaScene(assets[0], replace(small, render_robot=True))
+    for episode in episodes[:3]:
+        for q in (episode.q_start, episode.q_target):
+            a, b = without.render(np.array(q)), drawn.render(np.array(q))
+            assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+    hidden = [
+        component.is_enabled
+        for link in without._robot.get_links()
+        for component in link.entity.components
+        if type(component).__name__ == "RenderBodyComponent"
+    ]
+    assert hidden and not any(hidden)

@@ -128,7 +128,12 @@ class PairDataModule(L.LightningDataModule):
         pair: centering, background masking and the range of relative rotation.
         train_pairs, val_pairs, test_pairs: pairs per epoch in each split.
         views_per_object, eval_views_per_object: bank sizes for train and for val/test.
-        seed: train, val and test use disjoint streams derived from it.
+        seed: the dataset: which views the banks hold and which pairs are drawn (train, val
+            and test use disjoint streams derived from it, the train order too). It is not
+            ``seed_everything``, which seeds the network's initialisation: a sweep
+            over ``seed_everything`` trains every seed on the same data and validates on the
+            same pairs, so seeds differ by their initialisation alone; sweep ``data.seed`` too to
+            vary the data.
         num_workers: DataLoader worker processes, started with ``spawn`` (SAPIEN cannot survive
             a fork after rendering).
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process

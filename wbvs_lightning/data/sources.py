@@ -1,5 +1,6 @@
 """Where views come from: rendered on demand (``online``) or from a cached bank (``bank``)."""
 
+import fcntl
 import hashlib
 import json
 import os
@@ -86,7 +87,10 @@ class ViewBank:
     while their key (render config, objects and their mesh contents, count, seed) matches.
 
     A bank is written to a temporary folder and renamed into place with its ``complete.json``
-    last, so an interrupted build is never mistaken for a complete one.
+    last, so an interrupted build is never mistaken for a complete one. Builders of one bank
+    take turns on ``bank-<key>.lock`` (an advisory ``flock``, released by the kernel when its
+    holder dies, even by ``kill -9``; the file names the holder's pid): the second process waits
+    and then reuses the bank the first one built.
     """
 
     def __init__(
@@ -116,6 +120,24 @@ class ViewBank:
         if self.is_complete:
             return self
         check_writable(self.path.parent, "data.cache_dir")
+        with open(self.path.parent / f"{self.path.name}.lock", "a+") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                lock.seek(0)
+                holder = lock.read().strip() or "another process"
+                print(f"waiting for process {holder}, which is building {self.path}", flush=True)
+                fcntl.flock(lock, fcntl.LOCK_EX)
+            lock.seek(0)
+            lock.truncate()
+            lock.write(str(os.getpid()))
+            lock.flush()
+            if not self.is_complete:  # else the process we waited for built it
+                self._render_into_place(progress)
+        return self
+
+    def _render_into_place(self, progress: bool) -> None:
+        # under the lock, a partial folder is a dead builder's
         for stale in self.path.parent.glob(f"{self.path.name}.partial-*"):
             shutil.rmtree(stale, ignore_errors=True)
         partial = self.path.parent / f"{self.path.name}.partial-{os.getpid()}"
@@ -146,14 +168,12 @@ class ViewBank:
                 "render": self.render_config.to_dict(),
             }
             (partial / _COMPLETE).write_text(json.dumps(info, indent=1))
-            if self.path.exists():  # another process finished the same bank first
-                shutil.rmtree(partial)
-            else:
-                partial.rename(self.path)
+            if self.path.exists():  # left by a builder killed between its rename and now
+                shutil.rmtree(self.path)
+            partial.rename(self.path)
         except BaseException:
             shutil.rmtree(partial, ignore_errors=True)
             raise
-        return self
 
     @property
     def arrays(self) -> list[dict[str, np.ndarray]]:

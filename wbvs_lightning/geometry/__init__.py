@@ -35,10 +35,12 @@ from .rotations import (
     geodesic_angle,
     matrix_to_axis_angle,
     matrix_to_quaternion,
+    matrix_to_rotation_6d,
     quaternion_angle,
     quaternion_canonical,
     quaternion_to_matrix,
     random_rotation,
+    rotation_6d_to_matrix,
     rotation_angle,
 )
 from .sampling import sample_camera_poses, sample_hemisphere, sample_poses_near, sample_roll
@@ -56,6 +58,7 @@ __all__ = [
     "masks_to_centering",
     "matrix_to_axis_angle",
     "matrix_to_quaternion",
+    "matrix_to_rotation_6d",
     "pixels_to_rays",
     "points_to_rigid_transform",
     "pose7_to_transform",
@@ -66,6 +69,7 @@ __all__ = [
     "random_rotation",
     "rays_to_centering_rotation",
     "rotation_about_z",
+    "rotation_6d_to_matrix",
     "rotation_angle",
     "rotation_translation_to_transform",
     "sample_camera_poses",

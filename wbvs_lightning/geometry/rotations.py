@@ -87,6 +87,23 @@ def matrix_to_axis_angle(rotation: Tensor) -> Tensor:
     return vector * scale
 
 
+def rotation_6d_to_matrix(six: Tensor) -> Tensor:
+    """``(..., 6)`` vectors (two 3-D columns, Zhou et al. 2019's continuous representation) to
+    ``(..., 3, 3)`` rotations by Gram-Schmidt: the first column is the first vector normalised,
+    the second the second vector made orthogonal to it, the third their cross product."""
+    a, b = six[..., :3], six[..., 3:]
+    x = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    b = b - (x * b).sum(-1, keepdim=True) * x
+    y = b / b.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    return torch.stack([x, y, torch.linalg.cross(x, y)], dim=-1)
+
+
+def matrix_to_rotation_6d(rotation: Tensor) -> Tensor:
+    """``(..., 3, 3)`` rotations to ``(..., 6)``: their first two columns (inverse of
+    ``rotation_6d_to_matrix``)."""
+    return torch.cat([rotation[..., :, 0], rotation[..., :, 1]], dim=-1)
+
+
 def rotation_angle(rotation: Tensor) -> Tensor:
     """Geodesic angle ``(...)`` in ``[0, pi]`` of ``(..., 3, 3)`` rotations from the identity."""
     q = matrix_to_quaternion(rotation)

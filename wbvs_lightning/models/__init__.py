@@ -1,7 +1,14 @@
 """Thin LightningModules: they receive their nets and own loss, metrics, logging, optimisers."""
 
+from .absolute import AbsolutePoseModule
 from .base import DivergenceError, RelativePoseModule
 from .equivariant import EquivariantModule
 from .rpr import RPRModule
 
-__all__ = ["DivergenceError", "EquivariantModule", "RPRModule", "RelativePoseModule"]
+__all__ = [
+    "AbsolutePoseModule",
+    "DivergenceError",
+    "EquivariantModule",
+    "RPRModule",
+    "RelativePoseModule",
+]

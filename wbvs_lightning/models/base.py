@@ -1,14 +1,18 @@
 """What both LightningModules share: relative-pose validation metrics and the schedule."""
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 import lightning as L
 import torch
 from lightning.pytorch.cli import OptimizerCallable
-from torch import Tensor
+from torch import Tensor, nn
 
+from ..data.pairs import PairConfig
+from ..data.recipe import InputRecipe
 from ..geometry import quaternion_angle
+from ..sim.scene import RenderConfig
 
 BASELINE_BINS_DEG = [(0, 60), (60, 120), (120, 180)]
 
@@ -67,6 +71,17 @@ class RelativePoseModule(L.LightningModule):
             )
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
+        """Refuse weights trained on other images: the model's linked settings, and, inside a
+        trainer, the whole input recipe of the checkpoint's data against this run's data."""
+        data = checkpoint.get("datamodule_hyper_parameters", {})
+        datamodule = getattr(self._trainer, "datamodule", None) if self._trainer else None
+        if datamodule is not None and "render" in data and "pair" in data:
+            saved_recipe = InputRecipe.of(
+                RenderConfig(**data["render"]), PairConfig(**data["pair"])
+            )
+            saved_recipe.check(
+                InputRecipe.of(datamodule.render, datamodule.pair), "this run's data"
+            )
         saved = checkpoint.get("hyper_parameters", {})
         sources = {"image_size": "data.render.image_size", "centred": "data.pair.centering"}
         for key, source in sources.items():
@@ -170,3 +185,22 @@ class RelativePoseModule(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "interval": "step"},
         }
+
+
+class RegressionModule(RelativePoseModule):
+    """A supervised baseline: the trunk ``extractor`` and a head ``regressor`` built for its
+    feature size, trained on pose labels with ``translation_weight`` on the translation term;
+    ``**kwargs`` go to ``RelativePoseModule``."""
+
+    def __init__(
+        self,
+        extractor: nn.Module,
+        regressor: Callable[[int], nn.Module],
+        translation_weight: float = 1.0,
+        **kwargs,
+    ) -> None:
+        super().__init__(**kwargs)
+        self.save_hyperparameters(ignore=["extractor", "regressor", "optimizer"])
+        self.extractor = extractor
+        self.regressor = regressor(extractor.feature_dim)
+        self.translation_weight = translation_weight

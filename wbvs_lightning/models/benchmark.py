@@ -1,8 +1,82 @@
 """Training throughput, end to end and with data loading removed (a benchmark, not a test)."""
 
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
+import yaml
+
+VARIANT_KEYS = {"overrides", "threads", "interop_threads"}
+
+
+class BenchmarkError(ValueError):
+    """A variants file that cannot be measured."""
+
+
+def load_variants(path: Path) -> dict[str, dict]:
+    """``label: {overrides: [--key=value, ...], threads: N, interop_threads: N}`` (all optional)."""
+    try:
+        variants = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise BenchmarkError(f"cannot read the variants file {path} ({error})") from None
+    if not isinstance(variants, dict) or not variants:
+        raise BenchmarkError(f"{path} must map each variant's label to its settings")
+    for label, spec in variants.items():
+        spec = variants[label] = spec or {}
+        unknown = set(spec) - VARIANT_KEYS if isinstance(spec, dict) else {"(not a mapping)"}
+        if unknown:
+            raise BenchmarkError(
+                f"variant {label!r} in {path} has unknown keys {sorted(unknown)}; use "
+                f"{sorted(VARIANT_KEYS)}"
+            )
+    return variants
+
+
+def variant_command(spec: dict, base_args: list[str], steps: int, out: Path) -> list[str]:
+    command = [sys.executable, "-m", "wbvs_lightning", "bench-train", *base_args]
+    command += [*spec.get("overrides", []), f"--steps={steps}", f"--json={out}"]
+    for key in ("threads", "interop_threads"):
+        if spec.get(key) is not None:
+            command.append(f"--{key.replace('_', '-')}={spec[key]}")
+    return command
+
+
+def compare_variants(path: Path, base_args: list[str], steps: int) -> str:
+    """Measure every variant of ``path`` in a fresh process (threads and compiled graphs do not
+    leak between them) and return one markdown table of pairs/s and img/s, with each variant's
+    model-only rate relative to the first's."""
+    import pandas as pd
+
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for index, (label, spec) in enumerate(load_variants(path).items()):
+            out = Path(folder) / f"{index}.json"
+            done = subprocess.run(variant_command(spec, base_args, steps, out), text=True)
+            if done.returncode != 0 or not out.exists():
+                raise BenchmarkError(
+                    f"variant {label!r} failed (exit {done.returncode}); see above"
+                )
+            rates = json.loads(out.read_text())
+            rows.append(
+                {
+                    "variant": label,
+                    "px": rates["image_size"],
+                    "threads": f"{rates['threads']}/{rates['interop_threads']}",
+                    **{
+                        f"{key} pairs/s": rates[key]
+                        for key in ("data_only", "model_only", "end_to_end")
+                    },
+                    "model img/s": 2 * rates["model_only"],
+                    "end to end / model": rates["end_to_end"] / rates["model_only"],
+                }
+            )
+    table = pd.DataFrame(rows)
+    table["model x first"] = table["model_only pairs/s"] / table["model_only pairs/s"].iloc[0]
+    return table.to_markdown(index=False, floatfmt=".2f")
 
 
 def _to(batch: dict, device: torch.device) -> dict:
@@ -29,7 +103,13 @@ def measure_training_throughput(model, datamodule, steps: int, warmup: int = 3) 
         if device.type == "cuda":
             torch.cuda.synchronize()
 
-    iterator = iter(datamodule.train_dataloader())
+    loader = datamodule.train_dataloader()
+    if len(loader) < warmup + steps:
+        raise BenchmarkError(
+            f"an epoch has {len(loader)} batches, fewer than the {warmup} warm-up + {steps} "
+            "measured steps (raise data.train_pairs or lower --steps)"
+        )
+    iterator = iter(loader)
     batches = [next(iterator) for _ in range(warmup + steps)]
     pairs = sum(len(b["pose"]) for b in batches[warmup:])
     start = time.perf_counter()

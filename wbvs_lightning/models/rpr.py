@@ -6,7 +6,7 @@ import torch
 from torch import Tensor
 
 from ..nets import FeatureExtractor, RelativePoseRegressor
-from .base import RelativePoseModule
+from .base import RegressionModule
 
 
 def relative_pose_loss(
@@ -18,7 +18,7 @@ def relative_pose_loss(
     return rotation, translation
 
 
-class RPRModule(RelativePoseModule):
+class RPRModule(RegressionModule):
     """``p = g([f(I_src), f(I_tar)])`` with a shared extractor ``f`` and a regressor ``g``;
     ``**kwargs`` go to ``RelativePoseModule`` (optimiser, schedule, shared settings)."""
 
@@ -29,11 +29,7 @@ class RPRModule(RelativePoseModule):
         translation_weight: float = 1.0,
         **kwargs,
     ) -> None:
-        super().__init__(**kwargs)
-        self.save_hyperparameters(ignore=["extractor", "regressor", "optimizer"])
-        self.extractor = extractor
-        self.regressor = regressor(extractor.feature_dim)
-        self.translation_weight = translation_weight
+        super().__init__(extractor, regressor, translation_weight, **kwargs)
 
     def forward(self, image_src: Tensor, image_tar: Tensor) -> Tensor:
         features = self.extractor(torch.cat([image_src, image_tar]))

@@ -8,7 +8,6 @@ Every controller sees the scene's one wrist camera; a learned one reduces the vi
 own training input (``reduce_view``), as its training renders were reduced.
 """
 
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,8 +97,8 @@ def reduce_view(view: View, size: int) -> View:
 
 
 class LearnedController(Controller):
-    """``ours`` and ``rpr``: a model estimates ``p`` between the current and the target image
-    (reduced to the training render size, then centred as in training when the model was),
+    """``ours``, ``rpr`` and ``abs``: a model estimates ``p`` between the current and the target
+    image (reduced to the training render size, then centred as in training when the model was),
     which is turned into the next camera pose.
 
     With centering, ``p`` is the rotation between the two virtual cameras. The object's centre
@@ -186,11 +185,11 @@ class LearnedController(Controller):
 
 
 class HybridController(Controller):
-    """``ours+vs`` / ``rpr+vs``: the learned coarse stage brings the camera near, a fine stage
-    finishes. The coarse stage runs until its commanded move is below ``handover_deg`` and
-    ``handover_m``, or stops shrinking (its larger part, in units of those thresholds, no
-    smaller than the step before); from then on the fine stage acts whenever it can see
-    enough, and a look on which it cannot falls back to one coarse step."""
+    """``ours+vs`` / ``rpr+vs`` / ``abs+vs``: the learned coarse stage brings the camera near, a
+    fine stage finishes. The coarse stage runs until its commanded move is below
+    ``handover_deg`` and ``handover_m``, or stops shrinking (its larger part, in units of those
+    thresholds, no smaller than the step before); from then on the fine stage acts whenever it
+    can see enough, and a look on which it cannot falls back to one coarse step."""
 
     def __init__(
         self,
@@ -243,35 +242,18 @@ class HybridController(Controller):
         return self._fine(current, target)
 
 
-def load_model_from_run(checkpoint: str | Path):
-    """The LightningModule of a finished run, rebuilt from the run's saved ``config.yaml`` (beside
-    ``checkpoints/``) and loaded with the checkpoint's weights; also returns its data config."""
-    from ..cli import lightning_cli
-
-    checkpoint = Path(checkpoint)
-    if not checkpoint.is_file():
-        raise FileNotFoundError(f"checkpoint {checkpoint} not found")
-    config = checkpoint.parent.parent / "config.yaml"
-    if not config.is_file():
-        raise FileNotFoundError(
-            f"{config} not found: pass a checkpoint inside a run folder made by fit"
-        )
-    import yaml
-
-    settings = yaml.safe_load(config.read_text())
-    for key in ("ckpt_path", "weights_only"):  # options of the fit subcommand, not of the model
-        settings.pop(key, None)
-    settings["trainer"]["logger"] = False
-    settings["trainer"]["callbacks"] = []
-    with warnings.catch_warnings():  # the servo tool's own argv is not the model's
-        warnings.filterwarnings("ignore", "LightningCLI's args parameter")
-        cli = lightning_cli(settings, run=False)
-    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    cli.model.load_state_dict(state["state_dict"])
-    return cli.model, cli.datamodule.render, cli.datamodule.pair
-
-
-CONTROLLERS = ("ours", "rpr", "ours+vs", "rpr+vs", "ibvs", "features", "photometric", "oracle")
+CONTROLLERS = (
+    "ours",
+    "rpr",
+    "abs",
+    "ours+vs",
+    "rpr+vs",
+    "abs+vs",
+    "ibvs",
+    "features",
+    "photometric",
+    "oracle",
+)
 DEFAULT_FINE = "features"
 
 
@@ -284,9 +266,11 @@ def make_controller(
     handover_m: float = 0.03,
 ) -> Controller:
     """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
-    camera's ``K``); ``ours`` / ``rpr`` from a checkpoint of the matching model kind; or the
-    hybrids ``ours+vs`` / ``rpr+vs``, that model followed by the ``fine`` stage."""
-    from ..models import EquivariantModule, RPRModule
+    camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
+    (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
+    model followed by the ``fine`` stage."""
+    from ..models import AbsolutePoseModule, EquivariantModule, RPRModule
+    from ..runs import load_run
 
     if kind not in CONTROLLERS:
         raise ValueError(f"controller={kind!r} must be one of {', '.join(CONTROLLERS)}")
@@ -299,8 +283,9 @@ def make_controller(
     learned = kind.removesuffix("+vs")
     if checkpoint is None:
         raise ValueError(f"controller {kind} needs --ckpt (a checkpoint of a fit run)")
-    model, render, pair = load_model_from_run(checkpoint)
-    expected = EquivariantModule if learned == "ours" else RPRModule
+    run = load_run(checkpoint)
+    model, render, pair = run.model, run.render, run.pair
+    expected = {"ours": EquivariantModule, "rpr": RPRModule, "abs": AbsolutePoseModule}[learned]
     if not isinstance(model, expected):
         found = type(model).__name__
         raise ValueError(

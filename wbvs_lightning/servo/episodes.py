@@ -10,8 +10,9 @@ File format (JSON, ``format: wbvs-servo-episodes/1``)::
 
 Poses are OpenCV wrist-camera poses in the robot base (= world) frame, metres; the object rests
 unrotated on the table at ``object_position``. ``image_size`` and ``fov_deg`` are the one wrist
-camera that every controller sees (``servo --image-size`` overrides the size). ``q_*`` are the
-joint angles that put the camera there (checked against the poses on load).
+camera that every controller sees (``servo --image-size`` overrides the size);
+``render_robot`` (default false) draws the arm in it. ``q_*`` are the joint angles that put
+the camera there (checked against the poses on load).
 """
 
 import json

@@ -249,11 +249,18 @@ def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class RobotSceneConfig:
     """The servo scene: the wrist camera's resolution and field of view (one camera for every
-    controller), the object's placement on the table."""
+    controller), the object's placement on the table, and whether the arm is drawn.
+
+    ``render_robot: false`` leaves the Panda's links out of the wrist camera's renders: no link
+    appears in any view of the shipped episode files (``tests/sim/test_robot.py`` checks a
+    sample), the scene has no shadows, so the images are the same and a render is cheaper.
+    Set it for episodes whose camera can see the arm.
+    """
 
     image_size: int = 384
     fov_deg: float = 45.0
     object_position: tuple[float, float] = (0.55, 0.0)
+    render_robot: bool = False
 
     def __post_init__(self) -> None:
         if not 16 <= self.image_size <= 2048:
@@ -303,6 +310,11 @@ class PandaScene:
         loader = scene.create_urdf_loader()
         loader.fix_root_link = True
         self._robot = loader.load(str(self.urdf_path))
+        if not self.config.render_robot:
+            for link in self._robot.get_links():
+                for component in link.entity.components:
+                    if isinstance(component, sapien.render.RenderBodyComponent):
+                        component.disable()
         builder = scene.create_actor_builder()
         table = sapien.render.RenderMaterial(base_color=[0.55, 0.45, 0.35, 1.0])
         builder.add_box_visual(

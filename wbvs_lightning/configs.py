@@ -1,0 +1,67 @@
+"""The one config system: LightningCLI (``class_path``/``init_args``, omegaconf interpolation)
+with the values that data and model share linked, not copied."""
+
+from lightning.pytorch.cli import LightningCLI
+
+from .data.datamodule import PairDataModule
+from .models import RelativePoseModule
+from .runs import net_configs
+
+LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
+CLI_KWARGS = {
+    "model_class": RelativePoseModule,
+    "subclass_mode_model": True,
+    "datamodule_class": PairDataModule,
+    # the data's EpochSampler shards across ranks itself; the MLP pose descent needs autograd
+    "trainer_defaults": {"use_distributed_sampler": False, "inference_mode": False},
+}
+
+
+class WBVSCLI(LightningCLI):
+    """LightningCLI with the values that data and model share linked, not copied."""
+
+    def add_arguments_to_parser(self, parser) -> None:
+        parser.link_arguments("data.render.image_size", "model.init_args.image_size")
+        parser.link_arguments("data.pair.centering", "model.init_args.centred")
+        parser.add_argument(
+            "--sweep",
+            type=dict | None,
+            default=None,
+            help="the grid of python -m wbvs_lightning sweep <file>; fit ignores it",
+        )
+
+    def after_instantiate_classes(self) -> None:
+        # the nets are modules, so the models do not save them as hyperparameters; recording
+        # their configs lets a checkpoint rebuild itself (runs.load_run)
+        config = getattr(self, "config_dump", None) or {}  # the subcommand's, dumped at the
+        self.model.hparams.update(net_configs(config.get("model", {})))  # model's instantiation
+        super().after_instantiate_classes()
+
+
+class ParseOnlyCLI(WBVSCLI):
+    """Parses a command line (without a subcommand) and builds nothing; its ``parser`` then
+    checks further command lines. Parse errors raise instead of exiting."""
+
+    def __init__(self, args: list[str]) -> None:
+        parser_kwargs = {"parser_mode": "omegaconf", "exit_on_error": False}
+        super().__init__(**CLI_KWARGS, parser_kwargs=parser_kwargs, args=args, run=False)
+
+    def instantiate_classes(self) -> None:
+        pass
+
+    def after_instantiate_classes(self) -> None:
+        pass
+
+
+def lightning_cli(argv: list[str] | dict | None = None, run: bool = True) -> WBVSCLI:
+    """Build (and by default run) the LightningCLI on ``argv`` (``fit -c ...``; default
+    ``sys.argv``; or a config dict). With ``run=False`` ``argv`` has no subcommand and nothing
+    is trained."""
+    return WBVSCLI(
+        **CLI_KWARGS,
+        # parse errors raise, so the command line turns them into one line (cli.main)
+        parser_kwargs={"parser_mode": "omegaconf", "exit_on_error": False},
+        save_config_kwargs={"overwrite": True},
+        args=argv,
+        run=run,
+    )

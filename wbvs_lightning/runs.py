@@ -1,0 +1,87 @@
+"""Finished fit runs: a checkpoint rebuilt from the checkpoint file alone (its nets, its weights
+and the data settings it was trained with), for the servo benchmark, the sweeps and notebooks."""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import yaml
+
+from .data.pairs import PairConfig
+from .data.recipe import InputRecipe
+from .models import AbsolutePoseModule, EquivariantModule, RelativePoseModule, RPRModule
+from .sim.scene import RenderConfig
+
+# init arguments of the LightningModules that are nets (saved as class_path/init_args)
+NET_ARGUMENTS = ("extractor", "transformer", "regressor")
+MODULES = {module.__name__: module for module in (EquivariantModule, RPRModule, AbsolutePoseModule)}
+
+
+class RunError(ValueError):
+    """A checkpoint that cannot be loaded as a run of this project."""
+
+
+@dataclass
+class TrainedRun:
+    """A trained model (eval mode, on the CPU) with the render and pair settings of its data."""
+
+    model: RelativePoseModule
+    render: RenderConfig
+    pair: PairConfig
+    checkpoint: Path
+
+    @property
+    def recipe(self) -> InputRecipe:
+        return InputRecipe.of(self.render, self.pair)
+
+    @property
+    def name(self) -> str:
+        """The run's logger name (``runs/<name>/version_N/checkpoints/x.ckpt``)."""
+        return self.checkpoint.parent.parent.parent.name
+
+
+def net_configs(model_config: dict) -> dict[str, dict]:
+    """The nets' ``class_path``/``init_args`` of a model's resolved config (``config["model"]``)."""
+    arguments = model_config.get("init_args", {})
+    return {key: arguments[key] for key in NET_ARGUMENTS if isinstance(arguments.get(key), dict)}
+
+
+def _legacy_nets(checkpoint: Path) -> dict[str, dict]:
+    """Nets of a checkpoint saved before they were recorded in it: from the run's config.yaml."""
+    config = checkpoint.parent.parent / "config.yaml"
+    if not config.is_file():
+        raise RunError(
+            f"{checkpoint} does not record its nets and {config} is missing: retrain it with "
+            "this version, or keep the checkpoint inside its run folder"
+        )
+    return net_configs(yaml.safe_load(config.read_text()).get("model", {}))
+
+
+def load_run(checkpoint: str | Path) -> TrainedRun:
+    """Load a checkpoint written by ``fit`` (``weights_only``: a crafted file runs no code)."""
+    checkpoint = Path(checkpoint)
+    if not checkpoint.is_file():
+        raise RunError(f"checkpoint {checkpoint} not found (pass a .ckpt file written by fit)")
+    try:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many kinds for a truncated or foreign file
+        raise RunError(f"{checkpoint} is not a readable checkpoint ({error})") from None
+    saved = state.get("hyper_parameters") if isinstance(state, dict) else None
+    data = state.get("datamodule_hyper_parameters") if isinstance(state, dict) else None
+    if not saved or "_class_path" not in saved or not data:
+        raise RunError(f"{checkpoint} is not a checkpoint of a wbvs_lightning fit run")
+    module = MODULES.get(saved["_class_path"].rsplit(".", 1)[-1])
+    if module is None:
+        raise RunError(
+            f"{checkpoint} holds a {saved['_class_path']}, not one of {', '.join(MODULES)}"
+        )
+    nets = {} if "extractor" in saved else _legacy_nets(checkpoint)
+    try:
+        model = module.load_from_checkpoint(
+            checkpoint, map_location="cpu", weights_only=True, **nets
+        )
+    except (ValueError, RuntimeError, TypeError, KeyError) as error:
+        raise RunError(f"{checkpoint} cannot be rebuilt as a model ({error})") from None
+    render = RenderConfig(**data["render"])
+    pair = PairConfig(**data["pair"])
+    return TrainedRun(model.eval(), render, pair, checkpoint)
