@@ -1,5 +1,6 @@
 """LightningCLI: every sweep instantiates, short fits of both modules, resume, divergence, DDP."""
 
+import csv
 import subprocess
 import sys
 from pathlib import Path
@@ -137,16 +138,16 @@ class PoisonWeights(Callback):
 
 
 def test_divergence_stops_with_a_message_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
-    import wbvs_lightning.cli as cli_module
+    from wbvs_lightning.configs import WBVSCLI
 
-    original = cli_module.WBVSCLI.instantiate_trainer
+    original = WBVSCLI.instantiate_trainer
 
     def with_poison(self, **kwargs):
         trainer = original(self, **kwargs)
         trainer.callbacks.append(PoisonWeights())
         return trainer
 
-    monkeypatch.setattr(cli_module.WBVSCLI, "instantiate_trainer", with_poison)
+    monkeypatch.setattr(WBVSCLI, "instantiate_trainer", with_poison)
     with pytest.raises(DivergenceError, match="Last good checkpoint: .*last.ckpt"):
         fit(tmp_path, "--trainer.max_steps=8")
     checkpoint = torch.load(
@@ -180,7 +181,7 @@ def test_bad_config_values_fail_at_start(tmp_path):
 
 def test_checkpoint_and_data_of_different_sizes_are_refused(tmp_path):
     run = fit(tmp_path)
-    with pytest.raises(ValueError, match="trained with model.image_size=32 but this run has 48"):
+    with pytest.raises(ValueError, match="data.render.image_size=48 \\(trained with 32\\)"):
         lightning_cli(
             [
                 "validate",
@@ -210,11 +211,16 @@ def test_ddp_on_two_cpu_processes(tmp_path):
         "--trainer.strategy=ddp",
         "--trainer.accelerator=cpu",
         "--trainer.devices=2",
+        "--data.val_pairs=7",  # 4 and 3 pairs on the two ranks
     ]
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     run = next((tmp_path / "runs").glob("*/version_*"))
     assert (run / "checkpoints" / "last.ckpt").exists()
+    with open(run / "metrics.csv") as handle:
+        medians = [row["val/rot_err_median"] for row in csv.DictReader(handle)]
+    medians = [m for m in medians if m]
+    assert medians and all(0 <= float(m) <= 180 for m in medians)
 
 
 @pytest.mark.slow

@@ -31,10 +31,11 @@ class WBVSCLI(LightningCLI):
         )
 
     def after_instantiate_classes(self) -> None:
-        # the nets are modules, so the models do not save them as hyperparameters; recording
-        # their configs lets a checkpoint rebuild itself (runs.load_run)
-        config = getattr(self, "config_dump", None) or {}  # the subcommand's, dumped at the
-        self.model.hparams.update(net_configs(config.get("model", {})))  # model's instantiation
+        # The nets are modules, so the models do not save them as hyperparameters; recording
+        # their configs lets a checkpoint rebuild itself (runs.load_run). ``config_dump`` is the
+        # subcommand's resolved config, written when the model was instantiated.
+        config = getattr(self, "config_dump", None) or {}
+        self.model.hparams.update(net_configs(config.get("model", {})))
         super().after_instantiate_classes()
 
 

@@ -117,11 +117,21 @@ class RelativePoseModule(L.LightningModule):
         columns = [error, torch.rad2deg(batch["angle"]), batch["object_index"].to(error)]
         store.append(torch.stack(columns, -1))
 
+    def _gather_rows(self, local: Tensor) -> Tensor:
+        """Every rank's ``(n_rank, 3)`` rows, also where the ranks hold different counts (the
+        val pairs need not divide by the number of ranks): padded for the gather, then cut."""
+        counts = self.all_gather(torch.tensor([len(local)], device=local.device)).reshape(-1)
+        largest = int(counts.max())
+        padding = local.new_full((largest - len(local), local.shape[1]), float("nan"))
+        gathered = self.all_gather(torch.cat([local, padding])).reshape(-1, largest, 3)
+        parts = zip(gathered, counts.tolist(), strict=True)
+        return torch.cat([rows[:count] for rows, count in parts])
+
     def _log_errors(self, prefix: str) -> None:
         rows = self._errors.pop(prefix, [])
         if not rows:
             return
-        table = self.all_gather(torch.cat(rows)).reshape(-1, 3)
+        table = self._gather_rows(torch.cat(rows))
         error, baseline, objects = table[:, 0], table[:, 1], table[:, 2].long()
         metrics = {
             f"{prefix}/rot_err_median": error.median(),
