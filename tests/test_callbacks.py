@@ -26,6 +26,7 @@ def test_curriculum_restricts_the_training_pairs(tmp_path):
             TINY,
             *run_args(tmp_path),
             "--data.pair.centering=false",
+            "--model.init_args.transformer.init_args.free_centroid=true",
             "--data.mode=online",
             "--data.precompute_views=false",
             "--trainer.callbacks+=wbvs_lightning.callbacks.BaselineCurriculum",

@@ -7,7 +7,7 @@ from torch import Tensor
 
 from ..geometry import poses_to_relative, quaternion_angle, rotation_angle, transform_to_pose7
 from ..inference import InferenceConfig, estimate_relative_pose
-from ..nets import FeatureExtractor, FeatureTransformer, MLPTransformer
+from ..nets import FeatureExtractor, FeatureTransformer, GroupTransformer, MLPTransformer
 from .base import RelativePoseModule
 
 
@@ -98,6 +98,16 @@ class EquivariantModule(RelativePoseModule):
         self.save_hyperparameters(ignore=["extractor", "transformer", "optimizer"])
         self.extractor = extractor
         self.transformer = transformer(extractor.feature_dim)
+        if (
+            isinstance(self.transformer, GroupTransformer)
+            and not self.transformer.free_centroid
+            and not self.centred
+        ):
+            raise ValueError(
+                "uncentred views (data.pair.centering=false) have a translation in p, which "
+                "the group h's orthonormal points cannot follow: set "
+                "model.init_args.transformer.init_args.free_centroid=true"
+            )
         self.lambda_geo = lambda_geo
         self.geo_scale = geo_scale
         self.translation_weight = translation_weight

@@ -151,6 +151,28 @@ def _scene_config(fields: dict, path: Path) -> RobotSceneConfig:
         raise EpisodeError(f"{path}: bad scene ({error})") from error
 
 
+def check_joints(episodes: list[Episode], kinematics, tolerance_m: float = 1e-3) -> None:
+    """``EpisodeError`` naming the first episode whose ``q_start`` / ``q_target`` lie outside
+    the arm's joint limits or do not put the camera at the episode's pose (within
+    ``tolerance_m`` for the position and 0.1 deg)."""
+    import torch
+
+    for key in ("start", "target"):
+        q = torch.tensor([getattr(e, f"q_{key}") for e in episodes], dtype=torch.float32)
+        poses = torch.tensor([getattr(e, f"T_world_cam_{key}") for e in episodes])
+        reached = kinematics.camera_pose(q)
+        position = (reached[:, :3, 3] - poses[:, :3, 3]).norm(dim=-1)
+        angle = torch.rad2deg(geodesic_angle(reached[:, :3, :3], poses[:, :3, :3]))
+        inside = kinematics.within_limits(q)
+        for index, episode in enumerate(episodes):
+            if not inside[index] or position[index] > tolerance_m or angle[index] > 0.1:
+                raise EpisodeError(
+                    f"episode {episode.id}: q_{key} is outside the joint limits or does not put "
+                    f"the camera at T_world_cam_{key} (off by {1000 * position[index]:.1f} mm, "
+                    f"{angle[index]:.2f} deg); regenerate the file with make-episodes"
+                )
+
+
 def resolve_episodes_path(path: str | Path) -> Path:
     """The episodes file as given, else the packaged file of that name; ``EpisodeError`` when
     neither exists."""

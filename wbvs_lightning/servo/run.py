@@ -13,7 +13,7 @@ from tqdm import tqdm
 from ..sim.assets import available_objects, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene
 from .controllers import DEFAULT_FINE, HybridController, LearnedController, make_controller
-from .episodes import EpisodeError, load_episodes, resolve_episodes_path
+from .episodes import EpisodeError, check_joints, load_episodes, resolve_episodes_path
 from .loop import LoopConfig, run_episode
 from .report import append_result, read_results, save_strip, write_reports
 
@@ -111,8 +111,9 @@ def run_benchmark(
         if isinstance(controller, HybridController)
         else None,
     }
-    check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
     kinematics = PandaKinematics()
+    check_joints(episodes, kinematics)
+    check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
     assets = {
         a.object_id: a for a in load_objects(sorted({e.object_id for e in episodes}), asset_root)
     }

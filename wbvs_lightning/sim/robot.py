@@ -3,6 +3,8 @@
 robot base frame, which is the world frame here (base at the origin, z up, table top at z = 0).
 """
 
+import contextlib
+import io
 import math
 import os
 from dataclasses import dataclass, replace
@@ -70,7 +72,9 @@ class PandaKinematics:
         import pytorch_kinematics as pk
 
         self.urdf_path = panda_urdf_path(urdf_path)
-        self.chain = pk.build_serial_chain_from_urdf(self.urdf_path.read_bytes(), HAND_LINK)
+        # its URDF parser writes a line per tag it does not use (the Panda's collision materials)
+        with contextlib.redirect_stderr(io.StringIO()):
+            self.chain = pk.build_serial_chain_from_urdf(self.urdf_path.read_bytes(), HAND_LINK)
         limits = torch.tensor(self.chain.get_joint_limits(), dtype=torch.float32)
         self.lower, self.upper = limits[0], limits[1]
         self.retries, self.max_iterations = retries, max_iterations
@@ -123,7 +127,7 @@ class PandaKinematics:
             early_stopping_any_converged=True,
         )
         solution = solver.solve(pk.Transform3d(matrix=T_base_hand.float()))
-        converged = solution.converged & self._within_limits(solution.solutions)
+        converged = solution.converged & self.within_limits(solution.solutions)
         reference = (
             q_seed.float().reshape(-1, 1, ARM_JOINTS)
             if q_seed is not None
@@ -205,7 +209,8 @@ class PandaKinematics:
     def _hand_cam_inverse(self) -> np.ndarray:
         return np.linalg.inv(T_HAND_CAM.double().numpy())
 
-    def _within_limits(self, q: torch.Tensor) -> torch.Tensor:
+    def within_limits(self, q: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` whether each of the ``(B, 7)`` joint vectors is inside the limits."""
         return ((q >= self.lower - 1e-4) & (q <= self.upper + 1e-4)).all(-1)
 
 
