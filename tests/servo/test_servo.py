@@ -443,3 +443,26 @@ def test_make_episodes_never_replaces_a_file_unless_asked(tmp_path, capsys):
         main(["make-episodes", "--out", str(existing)])
     assert stopped.value.code == 2 and "--overwrite" in capsys.readouterr().err
     assert existing.read_text() == "{}"
+
+
+@pytest.mark.slow
+def test_the_batch_that_once_broke_the_solver_makes_episodes():
+    """Issue 13's batch: pytorch-kinematics' solve once raised 'the input matrix is singular'
+    here; a breakdown is now a per-pose failure, so generation finishes."""
+    from wbvs_lightning.data.datamodule import DEFAULT_OBJECTS
+    from wbvs_lightning.servo.episodes import generate_episodes
+
+    assets = load_objects(DEFAULT_OBJECTS)
+    centers = {asset.object_id: asset.center for asset in assets}
+    episodes = generate_episodes(
+        DEFAULT_OBJECTS,
+        centers,
+        4,
+        RobotSceneConfig(),
+        PandaKinematics(),
+        seed=777,
+        baseline_deg=(4, 12),
+        candidates=512,
+    )
+    assert len(episodes) == 24 and {e.object_id for e in episodes} == set(DEFAULT_OBJECTS)
+    assert all(4 <= e.baseline_deg <= 12 for e in episodes)
