@@ -82,16 +82,11 @@ def bench_train(argv: list[str]) -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write the rates here")
     parser.epilog = "Other arguments are LightningCLI overrides, e.g. --data.batch_size=64"
     args, overrides = parser.parse_known_args(argv)
-    from .models.benchmark import BenchmarkError, compare_variants, measure_training_throughput
+    from .models.benchmark import compare_variants, measure_training_throughput
 
     configs = [item for path in args.config for item in ("-c", path)]
     if args.variants is not None:
-        try:
-            table = compare_variants(args.variants, configs + overrides, args.steps)
-        except BenchmarkError as error:
-            print(f"error: {error}", file=sys.stderr)
-            sys.exit(2)
-        print(table)
+        print(compare_variants(args.variants, configs + overrides, args.steps))
         return
     import torch
 
@@ -100,11 +95,7 @@ def bench_train(argv: list[str]) -> None:
     if args.interop_threads is not None:
         torch.set_num_interop_threads(args.interop_threads)
     cli = lightning_cli(configs + overrides, run=False)
-    try:
-        rates = measure_training_throughput(cli.model, cli.datamodule, args.steps)
-    except BenchmarkError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
+    rates = measure_training_throughput(cli.model, cli.datamodule, args.steps)
     data = cli.datamodule
     rates |= {"image_size": data.image_size, "batch": data.batch_size}
     rates |= {
@@ -170,36 +161,30 @@ def servo(argv: list[str]) -> None:
     parser.add_argument("--objects", nargs="+", default=None, help="only these objects' episodes")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
-    from .servo.episodes import EpisodeError
-    from .servo.report import ResultsFileError
-    from .servo.run import ServoRunError, default_out, run_benchmark
-    from .sim.assets import AssetError
+    from .servo.run import default_out, run_benchmark
 
+    # bad settings, episodes, checkpoints or output folders raise the project's errors, which
+    # main() prints as one line
     out = args.out or default_out(args.controller, args.episodes, args.ckpt)
-    try:
-        config = LoopConfig(
-            max_steps=args.max_steps,
-            coarse_gain=args.coarse_gain,
-            fine_gain=args.fine_gain,
-            backoff=tuple(args.backoff),
-        )
-        summary = run_benchmark(
-            args.controller,
-            args.episodes,
-            out,
-            args.ckpt,
-            args.asset_root,
-            config,
-            objects=args.objects,
-            image_size=args.image_size,
-            fine=args.fine,
-            handover_deg=args.handover_deg,
-            handover_m=args.handover_m,
-        )
-    except (EpisodeError, ServoRunError, ResultsFileError, AssetError, ValueError) as error:
-        # bad settings, episodes, checkpoints or output folders: one line, no traceback
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
+    config = LoopConfig(
+        max_steps=args.max_steps,
+        coarse_gain=args.coarse_gain,
+        fine_gain=args.fine_gain,
+        backoff=tuple(args.backoff),
+    )
+    summary = run_benchmark(
+        args.controller,
+        args.episodes,
+        out,
+        args.ckpt,
+        args.asset_root,
+        config,
+        objects=args.objects,
+        image_size=args.image_size,
+        fine=args.fine,
+        handover_deg=args.handover_deg,
+        handover_m=args.handover_m,
+    )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")
     if summary["overall"]["episodes"] == 0:
