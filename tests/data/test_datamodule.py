@@ -185,35 +185,3 @@ def test_bad_values_fail_before_work(tmp_path):
 def test_iterating_a_split_yields_its_length(tmp_path):
     dataset = datamodule(tmp_path).dataset("val")
     assert len(list(dataset)) == len(dataset) == 4
-
-
-def test_grouped_batches_hold_few_objects_and_ranks_share_out_whole_groups(tmp_path):
-    objects = [*OBJECTS, "005_tomato_soup_can"]
-    dm = datamodule(
-        tmp_path, objects=objects, train_pairs=48, batch_size=8, objects_per_batch=2
-    )
-    dataset, sampler = dm.dataset("train"), dm.train_dataloader().sampler
-    order = list(sampler)
-    assert sorted(order) == list(range(48)) and order != list(range(48))
-    objects_seen = [int(dataset[index]["object_index"]) for index in order]
-    groups = [set(objects_seen[start : start + 4]) for start in range(0, 48, 4)]
-    assert all(len(group) == 1 for group in groups)
-    assert len(set().union(*groups)) == 3  # every object turns up over 12 groups
-    # independent draws make 4-pair runs of one object rare
-    free = datamodule(tmp_path, objects=objects, train_pairs=48, batch_size=8).dataset("train")
-    runs = [{int(free[i]["object_index"]) for i in range(s, s + 4)} for s in range(0, 48, 4)]
-    assert sum(len(run) == 1 for run in runs) < 6
-
-    shards = []
-    for rank in range(2):
-        sampler._rank = lambda rank=rank: (rank, 2)
-        shards.append(list(sampler))
-        assert len(shards[-1]) == len(sampler) == 24
-        assert all(shards[-1][i] % 4 == 0 for i in range(0, 24, 4))  # groups stay whole
-    assert sorted(shards[0] + shards[1]) == list(range(48))
-
-
-def test_grouped_batches_refuse_sizes_that_split_a_group(tmp_path):
-    for overrides in [dict(objects_per_batch=3), dict(objects_per_batch=0), dict(train_pairs=7)]:
-        with pytest.raises(ValueError, match="data.objects_per_batch"):
-            datamodule(tmp_path, **{"batch_size": 2, "objects_per_batch": 2, **overrides})

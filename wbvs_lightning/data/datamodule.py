@@ -30,11 +30,7 @@ class PairDataset(Dataset):
     how ``EpochSampler`` gives each training epoch new pairs.
 
     With ``precompute_views`` (bank sources only) each process prepares every bank view once
-    (``ViewBank.prepare``) and a pair is two look-ups; the pairs are the same either way.
-
-    ``group_size > 1`` makes each run of ``group_size`` consecutive indices (``index //
-    group_size``) one object's pairs, so that a batch of whole groups holds few objects with many
-    views each (``EpochSampler`` keeps groups whole)."""
+    (``ViewBank.prepare``) and a pair is two look-ups; the pairs are the same either way."""
 
     def __init__(
         self,
@@ -43,10 +39,8 @@ class PairDataset(Dataset):
         seed: int,
         length: int,
         precompute_views: bool = False,
-        group_size: int = 1,
     ) -> None:
         self.source = source
-        self.group_size = group_size
         self.precompute_views = precompute_views
         self._prepared: tuple[tuple, list[dict[str, torch.Tensor]]] | None = None
         self.pair = pair
@@ -76,9 +70,6 @@ class PairDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, int(index)])
         object_index = int(rng.integers(self.num_objects))
-        if self.group_size > 1:
-            group_rng = np.random.default_rng([self.seed, int(index) // self.group_size, 1])
-            object_index = int(group_rng.integers(self.num_objects))
         if not self.precompute_views:
             view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
             return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
@@ -97,17 +88,10 @@ class EpochSampler(Sampler[int]):
     """Indices ``epoch * length + [0, length)`` (shuffled if asked), split across DDP ranks.
 
     ``set_epoch`` is called by Lightning at each epoch; with ``fresh_each_epoch=False`` the
-    same indices repeat (validation and test). With ``group_size > 1`` (a multiple of which
-    ``length`` must be) the runs of ``group_size`` indices stay whole and consecutive: the groups
-    are shuffled and dealt to the ranks, not the indices."""
+    same indices repeat (validation and test)."""
 
-    def __init__(
-        self, length: int, fresh_each_epoch: bool, shuffle: bool, seed: int, group_size: int = 1
-    ) -> None:
-        if length % group_size:
-            raise ValueError(f"length {length} is not a multiple of group_size {group_size}")
+    def __init__(self, length: int, fresh_each_epoch: bool, shuffle: bool, seed: int) -> None:
         self.length, self.fresh, self.shuffle, self.seed = length, fresh_each_epoch, shuffle, seed
-        self.group_size = group_size
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -120,17 +104,15 @@ class EpochSampler(Sampler[int]):
 
     def __iter__(self):
         offset = self.epoch * self.length if self.fresh else 0
-        groups = self.length // self.group_size
-        order = np.arange(groups)
+        order = np.arange(self.length)
         if self.shuffle:
-            order = np.random.default_rng([self.seed, self.epoch]).permutation(groups)
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(self.length)
         rank, world = self._rank()
-        starts = offset + order[rank::world] * self.group_size
-        return iter((starts[:, None] + np.arange(self.group_size)).reshape(-1).tolist())
+        return iter((offset + order[rank::world]).tolist())
 
     def __len__(self) -> int:
         rank, world = self._rank()
-        return len(range(rank, self.length // self.group_size, world)) * self.group_size
+        return len(range(rank, self.length, world))
 
 
 class PairDataModule(L.LightningDataModule):
@@ -157,12 +139,6 @@ class PairDataModule(L.LightningDataModule):
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process
             and keep them in memory (about ``13 * image_size**2`` bytes a view), so that a pair
             costs two look-ups instead of two warps.
-        objects_per_batch: make each training batch hold this many objects (drawn at random,
-            repeats allowed), ``batch_size / objects_per_batch`` pairs of each, instead of
-            drawing every pair's object on its own. With the model's ``batch_pairs`` this
-            multiplies the same-object image pairs a batch gives (``2B`` images of ``m`` objects
-            give about ``4B^2 / m`` pairs) at the same rendering and forward cost. ``train_pairs``
-            must be a multiple of ``batch_size``; val and test keep independent draws.
     """
 
     def __init__(
@@ -182,7 +158,6 @@ class PairDataModule(L.LightningDataModule):
         seed: int = 0,
         cache_dir: str = "runs/cache",
         precompute_views: bool = False,
-        objects_per_batch: int | None = None,
     ) -> None:
         super().__init__()
         if mode not in ("online", "bank"):
@@ -202,16 +177,6 @@ class PairDataModule(L.LightningDataModule):
             )
         if num_workers < 0:
             raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
-        if objects_per_batch is not None and (
-            objects_per_batch < 1
-            or batch_size % objects_per_batch
-            or train_pairs % batch_size
-        ):
-            raise ValueError(
-                f"data.objects_per_batch={objects_per_batch!r} must be >= 1 and divide"
-                f" data.batch_size={batch_size}, and data.train_pairs={train_pairs} must be a"
-                " multiple of data.batch_size; change one of them or set objects_per_batch=null"
-            )
         self.save_hyperparameters()
         self.assets = load_objects(list(objects), asset_root)
         self.render = render
@@ -222,7 +187,6 @@ class PairDataModule(L.LightningDataModule):
         self.num_workers = num_workers
         self.cache_dir = Path(cache_dir)
         self.lengths = {"train": train_pairs, "val": val_pairs, "test": test_pairs}
-        self.train_group_size = batch_size // objects_per_batch if objects_per_batch else 1
         if mode == "bank":
             check_writable(self.cache_dir, "data.cache_dir")
         self._datasets: dict[str, PairDataset] = {}
@@ -277,7 +241,6 @@ class PairDataModule(L.LightningDataModule):
                 self.split_seed(split),
                 self.lengths[split],
                 self.hparams.precompute_views,
-                self.train_group_size if split == "train" else 1,
             )
         return self._datasets[split]
 
@@ -289,11 +252,7 @@ class PairDataModule(L.LightningDataModule):
         dataset = self.dataset(split)
         train = split == "train"
         sampler = EpochSampler(
-            len(dataset),
-            fresh_each_epoch=train,
-            shuffle=train,
-            seed=dataset.seed,
-            group_size=dataset.group_size,
+            len(dataset), fresh_each_epoch=train, shuffle=train, seed=dataset.seed
         )
         workers = self.num_workers
         return DataLoader(
