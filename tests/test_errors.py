@@ -8,6 +8,7 @@ import pytest
 import torch
 import yaml
 
+from tests.meshes import textured_box
 from wbvs_lightning.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,6 +49,8 @@ def files(tmp_path: Path) -> dict[str, Path]:
     )
     (tmp_path / "meshes" / "my_object").mkdir(parents=True)
     (tmp_path / "meshes" / "my_object" / "textured.obj").write_text("")
+    points_mesh = tmp_path / "points.obj"
+    points_mesh.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\n")
 
     def first(key, value):
         return lambda content: content["episodes"][0].__setitem__(key, value)
@@ -77,6 +80,9 @@ def files(tmp_path: Path) -> dict[str, Path]:
         "empty_grid": empty_grid,
         "unknown_grid": unknown_grid,
         "meshes": tmp_path / "meshes",
+        "points_mesh": points_mesh,
+        "grey_mesh": textured_box(tmp_path / "grey.obj", textured=False),
+        "mm_mesh": textured_box(tmp_path / "mm.glb", extents=(80, 50, 120)),
         **made,
     }
 
@@ -127,8 +133,12 @@ CASES = {
     ),
     "mesh with no vertices": (
         fit("--data.asset_root={meshes}", "--data.objects=[my_object]"),
-        "has no valid vertices",
+        "has no faces or no valid vertices",
     ),
+    "mesh with no faces": (fit("--data.objects=[{points_mesh}]"), "has no faces"),
+    "mesh with no texture": (fit("--data.objects=[{grey_mesh}]"), "no texture or colours"),
+    "mesh in millimetres": (fit("--data.objects=[{mm_mesh}]"), "apply_scale(0.001)"),
+    "missing mesh file": (fit("--data.objects=[/nowhere/box.glb]"), "mesh file /nowhere/box.glb"),
     "truncated checkpoint": (
         ["servo", "--controller", "ours", "--ckpt", "{truncated}"],
         "not a readable checkpoint",

@@ -208,14 +208,15 @@ def make_episodes(argv: list[str]) -> None:
         print(f"error: {args.out} exists (pass --overwrite to replace it)", file=sys.stderr)
         sys.exit(2)
     from .servo.episodes import generate_episodes, save_episodes
-    from .sim.assets import load_objects
+    from .sim.assets import is_mesh_path, load_objects
     from .sim.robot import PandaKinematics, RobotSceneConfig
 
-    assets = load_objects(args.objects, args.asset_root)
+    objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in args.objects]
+    assets = load_objects(objects, args.asset_root)
     scene = RobotSceneConfig()
     episodes = generate_episodes(
-        args.objects,
-        {a.object_id: a.center for a in assets},
+        objects,
+        {object_id: asset.center for object_id, asset in zip(objects, assets, strict=True)},
         args.per_object,
         scene,
         PandaKinematics(),

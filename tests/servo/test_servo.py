@@ -466,3 +466,21 @@ def test_the_batch_that_once_broke_the_solver_makes_episodes():
     )
     assert len(episodes) == 24 and {e.object_id for e in episodes} == set(DEFAULT_OBJECTS)
     assert all(4 <= e.baseline_deg <= 12 for e in episodes)
+
+
+def test_a_custom_mesh_gets_episodes_and_is_servoed(tmp_path, capsys):
+    """A textured trimesh box saved as .glb: make-episodes, then the servo benchmark on it."""
+    from tests.meshes import textured_box
+    from wbvs_lightning.cli import main
+    from wbvs_lightning.servo.run import run_benchmark
+
+    mesh = textured_box(tmp_path / "meshes" / "my_box.glb")
+    path = tmp_path / "box_episodes.json"
+    main(["make-episodes", "--out", str(path), "--objects", str(mesh), "--per-object", "2"])
+    episodes, _ = load_episodes(path, None)
+    assert [e.object_id for e in episodes] == [str(mesh.resolve())] * 2
+    summary = run_benchmark(
+        "oracle", path, tmp_path / "servo", asset_root="/nowhere", image_size=64, progress=False
+    )
+    assert summary["overall"]["episodes"] == 2 and summary["overall"]["pcs_0.01"] == 1.0
+    assert (tmp_path / "servo" / "trajectories" / "episode_000.png").is_file()

@@ -1,5 +1,6 @@
 import pytest
 
+from tests.meshes import textured_box
 from wbvs_lightning.sim.assets import (
     ASSET_ENV_VAR,
     AssetError,
@@ -30,11 +31,10 @@ def test_missing_root_explains_how_to_supply_assets(tmp_path, monkeypatch):
 
 
 def test_env_var_and_unknown_id(tmp_path, monkeypatch):
-    (tmp_path / "my_object").mkdir()
-    (tmp_path / "my_object" / "textured.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    textured_box(tmp_path / "my_object" / "textured.obj", extents=(0.3, 0.4, 0.0))
     monkeypatch.setenv(ASSET_ENV_VAR, str(tmp_path))
     assert resolve_asset_root() == tmp_path.resolve()
-    assert load_objects(["my_object"])[0].radius == pytest.approx(0.5**0.5, rel=1e-5)
+    assert load_objects(["my_object"])[0].radius == pytest.approx(0.25, rel=1e-5)
     with pytest.raises(AssetError, match=r"unknown object id\(s\) \['banana'\].*my_object"):
         load_objects(["banana"])
 
@@ -44,3 +44,31 @@ def test_corrupt_mesh_is_named(tmp_path):
     (tmp_path / "broken" / "textured.obj").write_bytes(b"\x00\xffnot an obj")
     with pytest.raises(AssetError, match="broken/textured.obj"):
         load_objects(["broken"], tmp_path)
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".obj", ".ply"])
+def test_a_mesh_file_is_an_object_named_by_its_stem(tmp_path, suffix):
+    path = textured_box(tmp_path / f"my_box{suffix}")
+    [box] = load_objects([str(path)])
+    assert box.object_id == "my_box" and box.mesh_path == path.resolve()
+    assert box.radius == pytest.approx(0.5 * (0.08**2 + 0.05**2 + 0.12**2) ** 0.5, rel=1e-5)
+    assert [a.object_id for a in load_objects(["003_cracker_box", str(path)])] == [
+        "003_cracker_box",
+        "my_box",
+    ]
+
+
+def test_meshes_that_cannot_be_learnt_are_refused_with_the_fix(tmp_path):
+    cases = {
+        "no faces": (tmp_path / "points.obj", "has no faces"),
+        "no texture": (textured_box(tmp_path / "grey.obj", textured=False), "no texture"),
+        "millimetres": (textured_box(tmp_path / "mm.glb", (80, 50, 120)), "apply_scale"),
+        "missing": (tmp_path / "nowhere.glb", "not found"),
+    }
+    cases["no faces"][0].write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\n")
+    for path, message in cases.values():
+        with pytest.raises(AssetError, match=message):
+            load_objects([str(path)])
+    twice = textured_box(tmp_path / "a" / "box.glb")
+    with pytest.raises(AssetError, match="twice"):
+        load_objects([str(twice), str(textured_box(tmp_path / "b" / "box.glb"))])

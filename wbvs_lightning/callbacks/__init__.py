@@ -1,6 +1,7 @@
 """Callbacks used during ``fit``."""
 
 from .curriculum import BaselineCurriculum
+from .sampling import HardObjectSampling
 from .servo_eval import ServoEvalCallback
 
-__all__ = ["BaselineCurriculum", "ServoEvalCallback"]
+__all__ = ["BaselineCurriculum", "HardObjectSampling", "ServoEvalCallback"]

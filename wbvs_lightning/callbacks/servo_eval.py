@@ -2,6 +2,7 @@
 
 import lightning as L
 import numpy as np
+from lightning.pytorch.utilities import rank_zero_warn
 
 from ..servo.metrics import pcs
 
@@ -62,6 +63,11 @@ class ServoEvalCallback(L.Callback):
         from ..servo.loop import run_episode
 
         datamodule = trainer.datamodule
+        if not datamodule.assets:
+            if self._setup is None:
+                rank_zero_warn("ServoEvalCallback skipped: folder views have no mesh to servo on")
+                self._setup = ()
+            return
         if self._setup is None:
             self._setup = self._prepare(datamodule)
         episodes, scenes, assets, kinematics, loop = self._setup

@@ -10,6 +10,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..sim.assets import load_objects
 from ..sim.scene import RenderConfig
+from .folders import FolderSource, read_views_folder, split_views
 from .pairs import PairConfig, prepared_to_pair, views_to_pair
 from .sources import OnlineSource, ViewBank, check_writable
 
@@ -30,17 +31,22 @@ class PairDataset(Dataset):
     how ``EpochSampler`` gives each training epoch new pairs.
 
     With ``precompute_views`` (bank sources only) each process prepares every bank view once
-    (``ViewBank.prepare``) and a pair is two look-ups; the pairs are the same either way."""
+    (``ViewBank.prepare``) and a pair is two look-ups; the pairs are the same either way.
+
+    ``object_weights`` (``(objects,)``, summing to 1; ``None``: uniform) are the odds of each
+    object; ``HardObjectSampling`` sets them during training, and a pair is then a function of
+    ``(seed, i)`` and the weights."""
 
     def __init__(
         self,
-        source: OnlineSource | ViewBank,
+        source: OnlineSource | ViewBank | FolderSource,
         pair: PairConfig,
         seed: int,
         length: int,
         precompute_views: bool = False,
     ) -> None:
         self.source = source
+        self.object_weights: np.ndarray | None = None
         self.precompute_views = precompute_views
         self._prepared: tuple[tuple, list[dict[str, torch.Tensor]]] | None = None
         self.pair = pair
@@ -69,7 +75,10 @@ class PairDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, int(index)])
-        object_index = int(rng.integers(self.num_objects))
+        if self.object_weights is None:
+            object_index = int(rng.integers(self.num_objects))
+        else:
+            object_index = int(rng.choice(self.num_objects, p=self.object_weights))
         if not self.precompute_views:
             view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
             return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
@@ -116,14 +125,20 @@ class EpochSampler(Sampler[int]):
 
 
 class PairDataModule(L.LightningDataModule):
-    """Image pairs of YCB objects rendered by SAPIEN.
+    """Image pairs of objects rendered by SAPIEN, or of captured views.
 
     Args:
-        objects: YCB object ids (sub-folders of the asset root).
+        objects: YCB object ids (sub-folders of the asset root) or mesh files (metres; any
+            format trimesh reads); in ``folder`` mode, views folders (``data/folders.py``).
         asset_root: folder of the meshes; default ``$WBVS_YCB_ROOT`` or ``../shared/assets/ycb``.
         mode: ``online`` renders fresh pairs in the DataLoader workers; ``bank`` renders
             ``views_per_object`` views per object once into ``cache_dir`` and pairs them anew
-            every epoch (the paper's regime).
+            every epoch (the paper's regime); ``folder`` reads captured views, one folder per
+            object in the ``transforms.json`` convention (nerfstudio / instant-ngp), with their
+            own intrinsics: each is warped into the training camera of ``render`` (its
+            ``fov_deg`` and size; choose a field of view that holds your views' objects).
+            A folder's views are split by ``seed``: ``eval_views_per_object`` to val, as many
+            to test, the rest to train; they are always prepared once in memory.
         render: how views are rendered (image size, camera ranges, occluders, light).
         pair: centering, background masking and the range of relative rotation.
         train_pairs, val_pairs, test_pairs: pairs per epoch in each split.
@@ -145,7 +160,7 @@ class PairDataModule(L.LightningDataModule):
         self,
         objects: list[str] = DEFAULT_OBJECTS,
         asset_root: str | None = None,
-        mode: Literal["online", "bank"] = "online",
+        mode: Literal["online", "bank", "folder"] = "online",
         render: RenderConfig = RenderConfig(),
         pair: PairConfig = PairConfig(),
         train_pairs: int = 2048,
@@ -160,8 +175,8 @@ class PairDataModule(L.LightningDataModule):
         precompute_views: bool = False,
     ) -> None:
         super().__init__()
-        if mode not in ("online", "bank"):
-            raise ValueError(f"data.mode={mode!r} must be 'online' or 'bank'")
+        if mode not in ("online", "bank", "folder"):
+            raise ValueError(f"data.mode={mode!r} must be 'online', 'bank' or 'folder'")
         for key, value in [
             ("train_pairs", train_pairs),
             ("val_pairs", val_pairs),
@@ -170,7 +185,7 @@ class PairDataModule(L.LightningDataModule):
         ]:
             if value < 1:
                 raise ValueError(f"data.{key}={value!r} must be at least 1")
-        if precompute_views and mode != "bank":
+        if precompute_views and mode == "online":
             raise ValueError(
                 "data.precompute_views=true needs data.mode=bank; set data.precompute_views=false"
                 " to render online"
@@ -178,7 +193,10 @@ class PairDataModule(L.LightningDataModule):
         if num_workers < 0:
             raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
         self.save_hyperparameters()
-        self.assets = load_objects(list(objects), asset_root)
+        self.folders = [read_views_folder(folder) for folder in objects] if mode == "folder" else []
+        self.assets = [] if mode == "folder" else load_objects(list(objects), asset_root)
+        if len(set(self.object_ids)) < len(self.object_ids):
+            raise ValueError(f"data.objects names one object twice: {self.object_ids}")
         self.render = render
         self.pair = pair
         self.mode = mode
@@ -197,14 +215,20 @@ class PairDataModule(L.LightningDataModule):
 
     @property
     def object_ids(self) -> list[str]:
+        if self.folders:
+            return [folder.name for folder in self.folders]
         return [asset.object_id for asset in self.assets]
 
     def split_seed(self, split: str) -> int:
         return int(np.random.default_rng([self.seed, SPLITS[split]]).integers(2**62))
 
-    def _source(self, split: str) -> OnlineSource | ViewBank:
+    def _source(self, split: str) -> OnlineSource | ViewBank | FolderSource:
         if self.mode == "online":
             return OnlineSource(self.assets, self.render)
+        if self.mode == "folder":
+            eval_views, seed = self.hparams.eval_views_per_object, self.split_seed("train")
+            views = [split_views(folder, eval_views, seed)[split] for folder in self.folders]
+            return FolderSource(views, self.render)
         count = (
             self.hparams.views_per_object
             if split == "train"
@@ -240,7 +264,7 @@ class PairDataModule(L.LightningDataModule):
                 self.pair,
                 self.split_seed(split),
                 self.lengths[split],
-                self.hparams.precompute_views,
+                self.hparams.precompute_views or self.mode == "folder",
             )
         return self._datasets[split]
 
@@ -252,7 +276,10 @@ class PairDataModule(L.LightningDataModule):
         dataset = self.dataset(split)
         train = split == "train"
         sampler = EpochSampler(
-            len(dataset), fresh_each_epoch=train, shuffle=train, seed=dataset.seed
+            len(dataset),
+            fresh_each_epoch=train,
+            shuffle=train,
+            seed=dataset.seed,
         )
         workers = self.num_workers
         return DataLoader(

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ..geometry import (
+    centering_to_homography,
     centred_camera_pose,
     masks_to_centering,
     poses_to_relative,
@@ -65,31 +66,50 @@ def prepare_views(
     T_world_cam: np.ndarray,
     render: RenderConfig,
     config: PairConfig,
+    K: np.ndarray | Tensor | None = None,
 ) -> dict[str, Tensor]:
-    """The per-view half of a pair, batched over ``N`` views of ``render_size``: ``rgb`` uint8
-    ``(N, H, W, 3)``, ``mask`` bool ``(N, H, W)``, ``T_world_cam`` ``(N, 4, 4)``.
+    """The per-view half of a pair, batched over ``N`` views: ``rgb`` uint8 ``(N, H, W, 3)``,
+    ``mask`` bool ``(N, H, W)``, ``T_world_cam`` ``(N, 4, 4)``, taken by a camera of OpenCV
+    intrinsics ``K`` ``(3, 3)`` or ``(N, 3, 3)``; ``None``: the training renders' camera
+    (``render.render_K``, ``H = W = render_size``).
 
     Returns ``image`` float ``(N, 3, h, w)`` in [0, 1] at ``image_size`` (centred when
     centering), ``mask`` of the fed image, ``T_world_cam``, ``T_world_view`` (the virtual
     camera when centred), ``scale`` (the centering zoom, 1 without) and ``centering`` (its
-    rotation ``R_virtual_camera``, found from the mask alone). Centering works on the
-    ``render_size`` views; the result is then area-averaged down to ``image_size``.
+    rotation ``R_virtual_camera``, found from the mask alone). The views are first warped into
+    the training camera (``render_K`` at ``render_size``; with centering, by the same warp),
+    which is exact for a pinhole camera, then area-averaged down to ``image_size``.
     """
     images = torch.from_numpy(np.array(rgb)).permute(0, 3, 1, 2).float() / 255
     masks = torch.from_numpy(np.array(mask))
     T_world_cam = torch.from_numpy(np.array(T_world_cam)).float()
     count = len(images)
+    K_out = render.render_K
+    K_in = K_out if K is None else torch.as_tensor(K, dtype=torch.float32).cpu()
+    if K_in is not K_out and torch.allclose(K_in, K_out, rtol=1e-6, atol=1e-5):
+        K, K_in = None, K_out  # the training camera itself (up to rounding)
+    size = (render.render_size, render.render_size)
     if config.centering:
-        centering = masks_to_centering(masks, render.render_K, config.object_size * masks.shape[-1])
-        images = warp_images(images, centering.homography)
-        masks = (
-            warp_images(masks[:, None].float(), centering.homography, mode="nearest")[:, 0] > 0.5
-        )
-        T_world_view = centred_camera_pose(T_world_cam, centering.rotation)
+        # the zoom is set in the output camera's pixels
+        target = config.object_size * render.render_size
+        if K is not None:
+            target = target * K_in[..., 0, 0].expand(count) / K_out[0, 0]
+        centering = masks_to_centering(masks, K_in, target)
         scale, rotation = centering.scale, centering.rotation
+        homography = centering_to_homography(K_in.expand(count, 3, 3), rotation, scale, K_out)
+        T_world_view = centred_camera_pose(T_world_cam, rotation)
     else:
         T_world_view = T_world_cam
         scale, rotation = torch.ones(count), torch.eye(3).expand(count, 3, 3)
+        homography = (K_out @ torch.linalg.inv(K_in)).expand(count, 3, 3)
+    if (
+        config.centering
+        or tuple(images.shape[-2:]) != size
+        or not torch.allclose(homography, torch.eye(3))
+    ):
+        images = warp_images(images, homography, size=size)
+        masks = warp_images(masks[:, None].float(), homography, mode="nearest", size=size)
+        masks = masks[:, 0] > 0.5
     if render.supersample > 1:
         images = F.avg_pool2d(images, render.supersample)
         masks = F.avg_pool2d(masks[:, None].float(), render.supersample)[:, 0] > 0.5
@@ -155,3 +175,14 @@ def pick_in_range(angles: np.ndarray, config: PairConfig, rng: np.random.Generat
         return int(rng.choice(inside))
     low, high = math.radians(config.min_angle_deg), math.radians(config.max_angle_deg)
     return int(np.argmin(np.maximum(low - angles, angles - high)))
+
+
+def draw_pair_indices(
+    T_world_cam: np.ndarray, config: PairConfig, rng: np.random.Generator
+) -> tuple[int, int]:
+    """Indices of two distinct views among ``(N, 4, 4)`` camera poses whose relative rotation
+    lies in the pair's range (else is the nearest to it)."""
+    source = int(rng.integers(len(T_world_cam)))
+    angles = camera_angles(np.asarray(T_world_cam[source]), np.asarray(T_world_cam))
+    angles[source] = np.inf  # never pair a view with itself
+    return source, pick_in_range(angles, config, rng)

@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from ..sim.assets import ObjectAsset
 from ..sim.scene import ObjectRenderer, RenderConfig, View
-from .pairs import PairConfig, camera_angles, pick_in_range, prepare_views
+from .pairs import PairConfig, camera_angles, draw_pair_indices, pick_in_range, prepare_views
 
 BANK_FORMAT_VERSION = 1
 _COMPLETE = "complete.json"
@@ -233,11 +233,7 @@ class ViewBank:
     ) -> tuple[int, int]:
         """Indices of two distinct bank views of the object with a camera rotation in the
         pair's range."""
-        poses = self.arrays[object_index]["T_world_cam"]
-        source = int(rng.integers(len(poses)))
-        angles = camera_angles(np.asarray(poses[source]), np.asarray(poses))
-        angles[source] = np.inf  # never pair a view with itself
-        return source, pick_in_range(angles, config, rng)
+        return draw_pair_indices(self.arrays[object_index]["T_world_cam"], config, rng)
 
     def draw_pair(
         self, object_index: int, config: PairConfig, rng: np.random.Generator

@@ -1,4 +1,4 @@
-"""Pure, batched torch geometry. Frames and conventions: ``shared/DESIGN.md``; each module's
+"""Pure, batched torch geometry. Frames and conventions: ``docs/conventions.md``; each module's
 docstring restates the ones it uses. Imports nothing else of the package."""
 
 from .camera import (
@@ -12,6 +12,7 @@ from .centering import (
     Centering,
     centering_to_homography,
     centred_camera_pose,
+    centred_pose_to_transform,
     homography_apply,
     masks_to_centering,
     rays_to_centering_rotation,
@@ -50,6 +51,7 @@ __all__ = [
     "axis_angle_to_matrix",
     "camera_points_to_pixels",
     "centering_to_homography",
+    "centred_pose_to_transform",
     "centred_camera_pose",
     "geodesic_angle",
     "homography_apply",

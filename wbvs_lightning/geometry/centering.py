@@ -18,7 +18,7 @@ from torch.nn.utils.rnn import pad_sequence
 
 from .camera import pixels_to_rays
 from .poses import rotation_translation_to_transform
-from .rotations import axis_angle_to_matrix
+from .rotations import axis_angle_to_matrix, quaternion_to_matrix
 
 
 def rays_to_centering_rotation(rays: Tensor) -> Tensor:
@@ -35,10 +35,13 @@ def rays_to_centering_rotation(rays: Tensor) -> Tensor:
     return axis_angle_to_matrix(axis / sin.clamp_min(1e-12) * angle)
 
 
-def centering_to_homography(K: Tensor, rotation: Tensor, scale: Tensor) -> Tensor:
-    """Pixel homography ``H = K diag(s, s, 1) R K^-1``, ``(B, 3, 3)``, source to centred image."""
+def centering_to_homography(
+    K: Tensor, rotation: Tensor, scale: Tensor, K_out: Tensor | None = None
+) -> Tensor:
+    """Pixel homography ``H = K_out diag(s, s, 1) R K^-1``, ``(B, 3, 3)``, source to centred
+    image; the centred image has the intrinsics ``K_out`` (default ``K``)."""
     S = torch.diag_embed(torch.stack([scale, scale, torch.ones_like(scale)], -1))
-    return K @ S @ rotation @ torch.linalg.inv(K)
+    return (K if K_out is None else K_out) @ S @ rotation @ torch.linalg.inv(K)
 
 
 def homography_apply(H: Tensor, pixels: Tensor) -> Tensor:
@@ -66,17 +69,17 @@ class Centering:
 
 
 def masks_to_centering(
-    masks: Tensor, K: Tensor, target_size: float, iterations: int = 3
+    masks: Tensor, K: Tensor, target_size: float | Tensor, iterations: int = 3
 ) -> Centering:
     """Centre the objects of ``(B, H, W)`` bool masks: no 3D information is used.
 
     ``R`` starts from the ray through the mask centroid; because a rotation moves a region's
     centroid differently from its points, ``R`` is then refined ``iterations`` times on the
     area-weighted centroid of the warped mask. ``s`` makes the warped mask's ``sqrt(area)``
-    equal to ``target_size`` pixels. ``K`` is ``(3, 3)`` or ``(B, 3, 3)``.
+    equal to ``target_size`` pixels (a number or ``(B,)``). ``K`` is ``(3, 3)`` or ``(B, 3, 3)``.
     """
     batch, height, width = masks.shape
-    if target_size <= 0:
+    if bool((torch.as_tensor(target_size) <= 0).any()):
         raise ValueError(f"target_size={target_size!r} px must be positive")
     counts = masks.reshape(batch, -1).sum(-1).float()
     if bool((counts == 0).any()):
@@ -114,17 +117,24 @@ def masks_to_centering(
     )
 
 
-def warp_images(images: Tensor, homography: Tensor, mode: str = "bilinear") -> Tensor:
-    """Warp ``(B, C, H, W)`` images by pixel homographies ``(B, 3, 3)`` (source to output).
+def warp_images(
+    images: Tensor,
+    homography: Tensor,
+    mode: str = "bilinear",
+    size: tuple[int, int] | None = None,
+) -> Tensor:
+    """Warp ``(B, C, H, W)`` images by pixel homographies ``(B, 3, 3)`` (source to output) into
+    ``(B, C, h, w)`` images, ``size = (h, w)`` (default ``(H, W)``).
 
     Each output pixel samples the source at ``H^-1`` of its centre; outside the source is 0.
     Use ``mode="nearest"`` for masks.
     """
     batch, _, height, width = images.shape
-    centres = _pixel_centres(height, width, images.device).expand(batch, -1, -1)
+    out_height, out_width = size or (height, width)
+    centres = _pixel_centres(out_height, out_width, images.device).expand(batch, -1, -1)
     source = homography_apply(torch.linalg.inv(homography).to(images.device), centres)
-    size = torch.tensor([width, height], device=images.device, dtype=source.dtype)
-    grid = (2 * source / size - 1).reshape(batch, height, width, 2)
+    extent = torch.tensor([width, height], device=images.device, dtype=source.dtype)
+    grid = (2 * source / extent - 1).reshape(batch, out_height, out_width, 2)
     return F.grid_sample(images, grid.to(images.dtype), mode=mode, align_corners=False)
 
 
@@ -132,3 +142,29 @@ def centred_camera_pose(transform_world_cam: Tensor, rotation: Tensor) -> Tensor
     """Pose ``T_world_virtual`` ``(B, 4, 4)`` of the virtual centred camera (same centre)."""
     zero = torch.zeros(rotation.shape[:-2] + (3,), dtype=rotation.dtype, device=rotation.device)
     return transform_world_cam @ rotation_translation_to_transform(rotation.transpose(-1, -2), zero)
+
+
+def centred_pose_to_transform(
+    pose7: Tensor,
+    rotation_src: Tensor,
+    rotation_tar: Tensor,
+    scale_src: Tensor,
+    scale_tar: Tensor,
+    distance_src: Tensor,
+) -> Tensor:
+    """``T_src_tar`` ``(B, 4, 4)`` of two real cameras from the 7-vector ``p`` ``(B, 7)``
+    (translation, then quaternion ``w, x, y, z``) of ``R_vsrc_vtar`` between their centred
+    virtual cameras.
+
+    ``rotation_*`` ``(B, 3, 3)`` are the centering rotations ``R_virtual_camera`` and ``scale_*``
+    ``(B,)`` the zooms of ``masks_to_centering``; ``distance_src`` ``(B,)`` is the source
+    camera's distance to the object's centre, which lies on the source virtual camera's axis.
+    The target virtual camera looks at the same centre from ``distance_src * s_tar / s_src``
+    (a larger zoom means a smaller, farther object).
+    """
+    R_src_vsrc = rotation_src.transpose(-1, -2)
+    R_src_vtar = R_src_vsrc @ quaternion_to_matrix(pose7[:, 3:])
+    centre = R_src_vsrc[..., 2] * distance_src[:, None]
+    distance_tar = distance_src * scale_tar / scale_src
+    position = centre - R_src_vtar[..., 2] * distance_tar[:, None]
+    return rotation_translation_to_transform(R_src_vtar @ rotation_tar, position)

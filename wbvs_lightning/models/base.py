@@ -144,15 +144,29 @@ class RelativePoseModule(L.LightningModule):
             inside = (baseline >= low) & (baseline < high)
             if inside.any():
                 metrics[f"{prefix}/rot_err_median_{low}_{high}"] = error[inside].median()
-        names = self.object_names()
         for index in objects.unique().tolist():
-            name = names[index] if index < len(names) else f"object_{index}"
-            metrics[f"{prefix}/rot_err_median/{name}"] = error[objects == index].median()
+            metrics[f"{prefix}/rot_err_median/{self.object_name(index)}"] = error[
+                objects == index
+            ].median()
         self.log_dict(metrics, sync_dist=False, rank_zero_only=True)
 
     def object_names(self) -> list[str]:
         datamodule = getattr(self._trainer, "datamodule", None) if self._trainer else None
         return list(getattr(datamodule, "object_ids", []))
+
+    def object_name(self, index: int) -> str:
+        names = self.object_names()
+        return names[index] if index < len(names) else f"object_{index}"
+
+    def log_per_object(self, key: str, values: Tensor, objects: Tensor) -> None:
+        """Log the mean of ``values`` ``(N,)`` over each object of ``objects`` ``(N,)`` that
+        the batch holds, as ``<key>/<object id>`` (e.g. for ``HardObjectSampling``)."""
+        self.log_dict(
+            {
+                f"{key}/{self.object_name(index)}": values[objects == index].mean()
+                for index in objects.unique().tolist()
+            }
+        )
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         self._evaluate(batch, "val")

@@ -117,17 +117,18 @@ class EquivariantModule(RelativePoseModule):
     def features(self, images: Tensor) -> Tensor:
         return self.transformer.embed(self.extractor(images))
 
-    def training_pairs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
-        """``f(I_src), f(I_tar), p`` of the pairs trained on; the ``2B`` images go through ``f``
-        in one pass, so BatchNorm sees both halves."""
+    def training_pairs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``f(I_src), f(I_tar), p`` of the pairs trained on and each pair's object index; the
+        ``2B`` images go through ``f`` in one pass, so BatchNorm sees both halves."""
         features = self.features(torch.cat([batch["image_src"], batch["image_tar"]]))
         if not self.batch_pairs:
-            return *features.chunk(2), batch["pose"]
+            return *features.chunk(2), batch["pose"], batch["object_index"]
         pairs = batch_to_image_pairs(batch, self.centred)
-        return features[pairs["src"]], features[pairs["tar"]], pairs["pose"]
+        objects = torch.cat([batch["object_index"], batch["object_index"]])[pairs["src"]]
+        return features[pairs["src"]], features[pairs["tar"]], pairs["pose"], objects
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        f_src, f_tar, pose = self.training_pairs(batch)
+        f_src, f_tar, pose, objects = self.training_pairs(batch)
         transformed = self.transformer(f_src, pose)
         equi = equivariance_loss(f_tar, transformed)
         magnitude = pose_magnitude(pose, self.translation_weight)
@@ -144,6 +145,7 @@ class EquivariantModule(RelativePoseModule):
             },
             prog_bar=True,
         )
+        self.log_per_object("train/equi", (f_tar - transformed).detach().pow(2).sum(-1), objects)
         return loss
 
     def predict_pose(self, batch: dict[str, Tensor]) -> Tensor:

@@ -1,6 +1,7 @@
 """Feature transformers ``h(f, p)``: how a feature moves when the camera moves by ``p``.
 
-``p`` is the ``(B, 7)`` vector ``[tx, ty, tz, qw, qx, qy, qz]`` of ``T_src_tar`` (DESIGN.md).
+``p`` is the ``(B, 7)`` vector ``[tx, ty, tz, qw, qx, qy, qz]`` of ``T_src_tar``
+(docs/conventions.md).
 Each transformer also owns ``embed``, the map from the extractor's raw output to the space it
 acts on (identity for the MLP, orthonormal K x 3 frames for the group action).
 """

@@ -4,8 +4,8 @@ and the stage that made it. The loop moves a ``gain`` fraction of the way there.
 means the controller cannot act (e.g. the object is not seen), which ends the episode as a
 failure, not a crash.
 
-Every controller sees the scene's one wrist camera; a learned one reduces the view to its
-own training input (``reduce_view``), as its training renders were reduced.
+Every controller sees the scene's one wrist camera; a learned one prepares the view as its
+training renders were prepared (``PoseEstimator``).
 """
 
 from dataclasses import dataclass
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.pairs import PairConfig, prepare_views
-from ..geometry import pose7_to_transform, quaternion_to_matrix, rotation_translation_to_transform
+from ..data.pairs import PairConfig
+from ..estimator import PoseEstimator
 from ..sim.scene import RenderConfig, View
 from .fine import (
     FINE_STAGES,
@@ -83,56 +83,35 @@ class StageController(Controller):
         return None if pose is None else fine_command(self.stage, pose)
 
 
-def reduce_view(view: View, size: int) -> View:
-    """The view area-averaged to ``size`` px (mask: more than half covered; depth: nearest)."""
-    import cv2
-
-    if view.rgb.shape[0] == size:
-        return view
-    shape = (size, size)
-    rgb = cv2.resize(view.rgb, shape, interpolation=cv2.INTER_AREA)
-    mask = cv2.resize(view.mask.astype(np.float32), shape, interpolation=cv2.INTER_AREA) > 0.5
-    depth = cv2.resize(view.depth, shape, interpolation=cv2.INTER_NEAREST)
-    return View(rgb, mask, depth, view.T_world_cam)
-
-
 class LearnedController(Controller):
     """``ours``, ``rpr`` and ``abs``: a model estimates ``p`` between the current and the target
-    image (reduced to the training render size, then centred as in training when the model was),
-    which is turned into the next camera pose.
+    image, prepared as its training views were (``PoseEstimator``: warped into the training
+    camera, centred when the model was), which is turned into the next camera pose.
 
-    With centering, ``p`` is the rotation between the two virtual cameras. The object's centre
-    is placed on the current virtual camera's axis at the object's measured depth, the target
-    virtual camera is that rotation away, at the depth implied by the two centering zooms, and
-    the target image's own centering rotation is undone to get the real camera.
+    With centering, ``p`` is the rotation between the two virtual cameras; the object's centre
+    is placed on the current virtual camera's axis at the object's measured depth
+    (``centred_pose_to_transform``).
     """
 
-    def __init__(self, model, render: RenderConfig, pair: PairConfig, name: str) -> None:
-        self.model = model.eval()
-        self.render = render
-        self.pair = pair
+    def __init__(
+        self,
+        model,
+        render: RenderConfig,
+        pair: PairConfig,
+        name: str,
+        K: np.ndarray | None = None,
+    ) -> None:
+        self.estimator = PoseEstimator(model, render, pair)
+        self.model, self.render, self.pair = self.estimator.model, render, pair
         self.name = name
+        self.K = K
         self.prepared_target = TargetCache(self._target)
 
     def _prepare(self, view: View) -> dict[str, torch.Tensor]:
-        small = reduce_view(view, self.render.render_size)
-        prepared = prepare_views(
-            small.rgb[None],
-            small.mask[None],
-            np.eye(4, dtype=np.float32)[None],
-            self.render,
-            self.pair,
-        )
-        device = next(self.model.parameters()).device
-        return {key: value[0].to(device) for key, value in prepared.items()}
+        return self.estimator.prepare(view.rgb[None], view.mask[None], self.K)
 
     def _target(self, view: View) -> dict[str, torch.Tensor]:
-        """The prepared target and, for a model that embeds images one by one, its features."""
-        prepared = self._prepare(view)
-        if hasattr(self.model, "pose_from_features"):
-            with torch.no_grad():
-                prepared["features"] = self.model.features(prepared["image"][None])
-        return prepared
+        return self.estimator.embed(self._prepare(view))
 
     def check_camera(self, fov_deg: float) -> None:
         """The camera must see as the training renders did (the same field of view)."""
@@ -143,45 +122,15 @@ class LearnedController(Controller):
                 "scene has the training field of view"
             )
 
-    def relative_pose(self, current: View, target: View) -> tuple[torch.Tensor, dict, dict] | None:
-        """The model's ``p`` ``(7,)`` float64 of the current to the target image, and the two
-        prepared views (``prepare_views``, on the CPU); ``None`` if the object is not seen in
-        either view. Only the images reach the model, so no pair labels are made."""
+    def command(self, current: View, target: View) -> Command | None:
         if not current.mask.any() or not target.mask.any():
             return None
         src, tar = self._prepare(current), self.prepared_target(target)
-        with torch.no_grad():
-            if "features" in tar:
-                features = self.model.features(src["image"][None])
-                pose = self.model.pose_from_features(features, tar["features"])
-            else:
-                batch = {"image_src": src["image"][None], "image_tar": tar["image"][None]}
-                pose = self.model.predict_pose(batch)
-
-        def on_cpu(view: dict) -> dict:
-            return {key: value.cpu() for key, value in view.items() if key != "features"}
-
-        return pose[0].double().cpu(), on_cpu(src), on_cpu(tar)
-
-    def command(self, current: View, target: View) -> Command | None:
-        found = self.relative_pose(current, target)
-        if found is None:
-            return None
-        pose, src, tar = found
+        pose = self.estimator.pose_between(src, tar)
+        distance = torch.tensor([object_distance(current)], dtype=torch.float64)
+        T_cur_tar = self.estimator.transform_between(pose, src, tar, distance)[0]
         T_world_cam = torch.from_numpy(current.T_world_cam).double()
-        if not self.pair.centering:
-            return Command((T_world_cam @ pose7_to_transform(pose)).float().numpy(), "coarse")
-        distance = object_distance(current)
-        R_world_virtual = T_world_cam[:3, :3] @ src["centering"].double().T
-        center = T_world_cam[:3, 3] + R_world_virtual[:, 2] * distance
-        R_world_virtual_target = R_world_virtual @ quaternion_to_matrix(pose[3:])
-        target_distance = distance * float(tar["scale"] / src["scale"])
-        position = center - R_world_virtual_target[:, 2] * target_distance
-        T_world_virtual_target = rotation_translation_to_transform(R_world_virtual_target, position)
-        undo_centering = rotation_translation_to_transform(
-            tar["centering"].double(), torch.zeros(3)
-        )
-        return Command((T_world_virtual_target @ undo_centering).float().numpy(), "coarse")
+        return Command((T_world_cam @ T_cur_tar).float().numpy(), "coarse")
 
 
 class HybridController(Controller):
@@ -291,7 +240,7 @@ def make_controller(
         raise ValueError(
             f"{checkpoint} holds a {found}; controller {kind} needs {expected.__name__}"
         )
-    controller = LearnedController(model, render, pair, learned)
+    controller = LearnedController(model, render, pair, learned, K)
     if kind == learned:
         return controller
     return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)
@@ -308,5 +257,4 @@ __all__ = [
     "OracleController",
     "StageController",
     "make_controller",
-    "reduce_view",
 ]

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from ..geometry import geodesic_angle, sample_camera_poses
+from ..sim.assets import is_mesh_path
 from ..sim.robot import PandaKinematics, RobotSceneConfig
 
 FORMAT = "wbvs-servo-episodes/1"
@@ -187,10 +188,11 @@ def resolve_episodes_path(path: str | Path) -> Path:
 
 
 def load_episodes(
-    path: str | Path, known_objects: list[str], objects: list[str] | None = None
+    path: str | Path, known_objects: list[str] | None, objects: list[str] | None = None
 ) -> tuple[list[Episode], RobotSceneConfig]:
     """Read and check an episodes file, keeping only the episodes of ``objects`` when given;
-    ``EpisodeError`` names what is wrong, before any episode runs."""
+    ``EpisodeError`` names what is wrong, before any episode runs. An ``object_id`` is one of
+    ``known_objects`` (the packaged ids; ``None``: not checked here) or a mesh file's path."""
     path = resolve_episodes_path(path)
     try:
         content = json.loads(path.read_text())
@@ -215,7 +217,11 @@ def load_episodes(
         } - set(raw)
         if missing:
             raise EpisodeError(f"{where}: missing {sorted(missing)}")
-        if raw["object_id"] not in known_objects:
+        if (
+            known_objects is not None
+            and raw["object_id"] not in known_objects
+            and not is_mesh_path(raw["object_id"])
+        ):
             raise EpisodeError(
                 f"{where}: unknown object {raw['object_id']!r}; known: {known_objects}"
             )

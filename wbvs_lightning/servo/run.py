@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..sim.assets import available_objects, load_objects, resolve_asset_root
+from ..sim.assets import AssetError, available_objects, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene
 from .controllers import DEFAULT_FINE, HybridController, LearnedController, make_controller
 from .episodes import EpisodeError, check_joints, load_episodes, resolve_episodes_path
@@ -89,9 +89,11 @@ def run_benchmark(
     checked before the first episode runs."""
     loop = loop or LoopConfig()
     source = resolve_episodes_path(episodes_file)
-    episodes, scene_config = load_episodes(
-        source, available_objects(resolve_asset_root(asset_root)), objects
-    )
+    try:
+        known = available_objects(resolve_asset_root(asset_root))
+    except AssetError:
+        known = None  # only mesh paths can be served; load_objects says what is missing
+    episodes, scene_config = load_episodes(source, known, objects)
     scene_config = scene_config.with_image_size(image_size)
     K = scene_config.K.numpy()
     controller = make_controller(controller_kind, checkpoint, K, fine, handover_deg, handover_m)
@@ -114,9 +116,8 @@ def run_benchmark(
     kinematics = PandaKinematics()
     check_joints(episodes, kinematics)
     check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
-    assets = {
-        a.object_id: a for a in load_objects(sorted({e.object_id for e in episodes}), asset_root)
-    }
+    object_ids = sorted({e.object_id for e in episodes})
+    assets = dict(zip(object_ids, load_objects(object_ids, asset_root), strict=True))
     csv_path = out / "episodes.csv"
     done = {row["episode_id"] for row in read_results(csv_path, repair=True)}
     scenes: dict[str, PandaScene] = {}

@@ -60,45 +60,102 @@ class ObjectAsset:
         return _mesh_vertices(self.mesh_path)
 
 
+MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
+SIZE_RANGE_M = (0.01, 1.0)  # bounding-box diagonal of a plausible object, metres
+
+
+def is_mesh_path(object_id: str) -> bool:
+    """Whether an entry of ``data.objects`` names a mesh file rather than a packaged id."""
+    return Path(object_id).suffix.lower() in MESH_SUFFIXES
+
+
+def _has_appearance(mesh) -> bool:
+    """A texture image, or colours that are not all one."""
+    visual = getattr(mesh, "visual", None)
+    material = getattr(visual, "material", None)
+    for image in ("image", "baseColorTexture"):
+        if getattr(material, image, None) is not None:
+            return True
+    if getattr(visual, "kind", None) in ("vertex", "face"):
+        colors = visual.vertex_colors if visual.kind == "vertex" else visual.face_colors
+        return len(np.unique(np.asarray(colors), axis=0)) > 1
+    return False
+
+
 @cache
 def _mesh_vertices(mesh_path: Path) -> np.ndarray:
+    """The mesh's vertices, once it is known to be renderable: faces, finite vertices, and a
+    texture or colours to learn from."""
     import trimesh
 
+    fix = "replace it with a textured mesh (.obj with its .mtl and image, .glb, .ply)"
     try:
-        mesh = trimesh.load(mesh_path, force="mesh", process=False, skip_materials=True)
+        mesh = trimesh.load(mesh_path, force="mesh", process=False)
     except Exception as error:  # trimesh raises many types for a broken file
-        raise AssetError(
-            f"mesh {mesh_path} could not be read ({error}); replace it with a valid OBJ"
-        ) from error
+        raise AssetError(f"mesh {mesh_path} could not be read ({error}); {fix}") from error
     vertices = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=np.float32)
-    if len(vertices) == 0 or not np.isfinite(vertices).all():
-        raise AssetError(f"mesh {mesh_path} has no valid vertices; replace it with a valid OBJ")
+    if len(getattr(mesh, "faces", ())) == 0 or not np.isfinite(vertices).all():
+        raise AssetError(f"mesh {mesh_path} has no faces or no valid vertices; {fix}")
+    if not _has_appearance(mesh):
+        raise AssetError(
+            f"mesh {mesh_path} has no texture or colours: the model learns from appearance; {fix}"
+        )
     return vertices
+
+
+def _mesh_file(object_id: str, root_or_none: Path | None) -> Path:
+    if is_mesh_path(object_id):
+        path = Path(object_id).expanduser()
+        if not path.is_file():
+            raise AssetError(
+                f"mesh file {path} not found (data.objects takes packaged ids or paths to mesh "
+                f"files ending in {', '.join(MESH_SUFFIXES)})"
+            )
+        return path.resolve()
+    return root_or_none / object_id / MESH_FILE
 
 
 def load_objects(
     object_ids: list[str], asset_root: str | os.PathLike | None = None
 ) -> list[ObjectAsset]:
-    """Check and describe ``object_ids``; raises ``AssetError`` naming the bad id or file."""
+    """Check and describe ``object_ids``: packaged ids (sub-folders of the asset root) or paths
+    to mesh files in metres (any format trimesh reads; the id is the file's stem). Raises
+    ``AssetError`` naming the bad id or file."""
     if not object_ids:
-        raise AssetError("data.objects is empty: name at least one YCB object id")
-    root = resolve_asset_root(asset_root)
-    known = available_objects(root)
-    unknown = [o for o in object_ids if o not in known]
-    if unknown:
-        raise AssetError(f"unknown object id(s) {unknown} in {root}; available: {known}")
+        raise AssetError("data.objects is empty: name at least one YCB object id or mesh file")
+    packaged = [o for o in object_ids if not is_mesh_path(o)]
+    root = resolve_asset_root(asset_root) if packaged else None
+    if packaged:
+        known = available_objects(root)
+        unknown = [o for o in packaged if o not in known]
+        if unknown:
+            raise AssetError(
+                f"unknown object id(s) {unknown} in {root}; available: {known} (or a path to"
+                " a mesh file)"
+            )
     assets = []
     for object_id in object_ids:
-        mesh_path = root / object_id / MESH_FILE
+        mesh_path = _mesh_file(object_id, root)
         vertices = _mesh_vertices(mesh_path)
         low, high = vertices.min(0), vertices.max(0)
+        size = float(np.linalg.norm(high - low))
+        if not SIZE_RANGE_M[0] <= size <= SIZE_RANGE_M[1]:
+            raise AssetError(
+                f"mesh {mesh_path} is {size:.4g} units across (bounding-box diagonal): meshes are"
+                f" read in metres and an object should be {SIZE_RANGE_M[0]}-{SIZE_RANGE_M[1]} m;"
+                " rescale it (e.g. trimesh's mesh.apply_scale(0.001) for millimetres)"
+            )
+        name = mesh_path.stem if is_mesh_path(object_id) else object_id
         assets.append(
             ObjectAsset(
-                object_id=object_id,
+                object_id=name,
                 mesh_path=mesh_path,
                 center=(0.5 * (low + high)).astype(np.float32),
-                radius=float(0.5 * np.linalg.norm(high - low)),
+                radius=0.5 * size,
                 digest=hashlib.sha1(mesh_path.read_bytes()).hexdigest()[:16],
             )
         )
+    ids = [asset.object_id for asset in assets]
+    if len(set(ids)) < len(ids):
+        raise AssetError(f"data.objects names one object twice ({ids}): give each once")
     return assets

@@ -1,0 +1,123 @@
+"""The Python API answers as the servo controller does, for images of any size and camera."""
+
+import re
+
+import numpy as np
+import pytest
+import torch
+
+import wbvs_lightning
+from tests.test_cli import ROOT, fit
+from wbvs_lightning.estimator import PoseEstimator
+from wbvs_lightning.servo.controllers import LearnedController
+from wbvs_lightning.servo.fine import object_distance
+from wbvs_lightning.sim.assets import load_objects
+from wbvs_lightning.sim.scene import ObjectRenderer
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    run = fit(tmp_path_factory.mktemp("run"))
+    return run / "checkpoints" / "last.ckpt"
+
+
+@pytest.fixture(scope="module")
+def estimator(checkpoint) -> PoseEstimator:
+    return wbvs_lightning.load(checkpoint)
+
+
+@pytest.fixture(scope="module")
+def views(estimator):
+    renderer = ObjectRenderer(load_objects(["003_cracker_box"]), estimator.render)
+    rng = np.random.default_rng(5)
+    return [renderer.sample_view(0, rng) for _ in range(3)]
+
+
+def test_next_camera_pose_is_the_servo_controllers_command(estimator, views):
+    controller = LearnedController(estimator.model, estimator.render, estimator.pair, "ours")
+    K = estimator.render.render_K.numpy()
+    for current, target in [(views[0], views[1]), (views[2], views[0])]:
+        command = controller.command(current, target)
+        api = estimator.next_camera_pose(
+            current.rgb,
+            current.mask,
+            target.rgb,
+            target.mask,
+            current.T_world_cam,
+            object_distance(current),
+            K,
+        )
+        assert api.shape == (4, 4) and isinstance(api, np.ndarray)
+        np.testing.assert_allclose(api, command.T_world_cam, atol=1e-4)
+
+
+def test_a_batch_answers_as_its_items_and_torch_in_gives_torch_out(estimator, views):
+    a = np.stack([views[0].rgb, views[1].rgb])
+    mask_a = np.stack([views[0].mask, views[1].mask])
+    b = np.stack([views[2].rgb, views[2].rgb])
+    mask_b = np.stack([views[2].mask, views[2].mask])
+    batched = estimator.relative_pose(a, mask_a, b, mask_b, distance_a=[0.3, 0.5])
+    for i, distance in enumerate([0.3, 0.5]):
+        single = estimator.relative_pose(a[i], mask_a[i], b[i], mask_b[i], distance_a=distance)
+        np.testing.assert_allclose(batched[i], single, atol=1e-5)
+    chw = torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255
+    as_torch = estimator.relative_pose(
+        chw, torch.from_numpy(mask_a), b, mask_b, distance_a=[0.3, 0.5]
+    )
+    assert isinstance(as_torch, torch.Tensor) and as_torch.shape == (2, 4, 4)
+    np.testing.assert_allclose(as_torch.numpy(), batched, atol=1e-5)
+
+
+def test_a_larger_off_centre_canvas_and_a_finer_camera_give_the_same_input(estimator, views):
+    """Padding a view into a 3:2 canvas (moving the principal point) changes no ray, and a
+    camera of twice the focal length in pixels is area-averaged to the training one."""
+    view = views[0]
+    K = estimator.render.render_K.numpy().astype(np.float64)
+    size = estimator.render.render_size
+    canvas = np.zeros((size + 20, size + 60, 3), np.uint8)
+    canvas_mask = np.zeros(canvas.shape[:2], bool)
+    canvas[7 : 7 + size, 31 : 31 + size], canvas_mask[7 : 7 + size, 31 : 31 + size] = (
+        view.rgb,
+        view.mask,
+    )
+    K_canvas = K.copy()
+    K_canvas[:2, 2] += [31, 7]
+    reference = estimator.prepare(view.rgb, view.mask, K)
+    padded = estimator.prepare(canvas, canvas_mask, K_canvas)
+    assert (padded["image"] - reference["image"]).abs().mean() < 0.01
+    torch.testing.assert_close(padded["centering"], reference["centering"], atol=1e-4, rtol=0)
+
+    fine = np.repeat(np.repeat(view.rgb, 2, 0), 2, 1)
+    fine_mask = np.repeat(np.repeat(view.mask, 2, 0), 2, 1)
+    K_fine = np.diag([2.0, 2.0, 1.0]) @ K
+    doubled = estimator.prepare(fine, fine_mask, K_fine)
+    assert (doubled["image"] - reference["image"]).abs().mean() < 0.01
+    torch.testing.assert_close(doubled["scale"], reference["scale"], atol=0.0, rtol=0.02)
+    # without K the images' size says it: the training field of view at 2x the pixels
+    assert (estimator.prepare(fine, fine_mask)["image"] - doubled["image"]).abs().max() < 1e-5
+
+
+def test_bad_inputs_say_what_is_wrong(estimator, views):
+    view = views[0]
+    with pytest.raises(ValueError, match=r"need \(H, W, 3\)"):
+        estimator.prepare(view.rgb[..., 0], view.mask)
+    with pytest.raises(ValueError, match="do not match images"):
+        estimator.prepare(view.rgb, view.mask[:10])
+    with pytest.raises(ValueError, match="object is not seen"):
+        estimator.prepare(view.rgb, np.zeros_like(view.mask))
+
+
+def test_the_readme_example_runs_as_written(checkpoint, tmp_path, monkeypatch):
+    readme = (ROOT / "README.md").read_text()
+    example = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
+    assert len(example.splitlines()) <= 12
+    path = re.search(r'load\("([^"]+)"\)', example).group(1)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / path).parent.mkdir(parents=True)
+    (tmp_path / path).symlink_to(checkpoint)
+    scope: dict = {}
+    exec(compile(example, "README.md", "exec"), scope)
+    assert scope["T_a_b"].shape == (4, 4)
+    np.testing.assert_allclose(
+        scope["T_a_b"][:3, :3] @ scope["T_a_b"][:3, :3].T, np.eye(3), atol=1e-6
+    )

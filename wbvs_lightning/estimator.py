@@ -1,0 +1,225 @@
+"""The Python API: a trained model as a relative-pose estimator for images from any pinhole
+camera, for use outside the servo benchmark (``load(checkpoint)``).
+
+Conventions (``docs/conventions.md``): ``T_a_b`` ``(4, 4)`` maps points of frame ``b`` into
+frame ``a``; cameras are OpenCV (x right, y down, z forward; pixel centres at ``+0.5``); ``K`` is
+the OpenCV intrinsics of the images passed.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .data.pairs import PairConfig, prepare_views
+from .geometry import centred_pose_to_transform, pose7_to_transform
+from .models import RelativePoseModule
+from .sim.scene import RenderConfig
+
+Array = np.ndarray | Tensor
+
+
+def _batched_images(images: Array) -> tuple[np.ndarray, bool]:
+    """``(B, H, W, 3)`` uint8 from ``(H, W, 3)``, ``(B, H, W, 3)`` or torch ``(B, 3, H, W)`` /
+    ``(3, H, W)`` images (uint8, or float in [0, 1]); and whether a batch was passed."""
+    if isinstance(images, Tensor):
+        images = images.detach().cpu()
+        if images.shape[-1] != 3 and images.ndim >= 3 and images.shape[-3] == 3:
+            images = images.movedim(-3, -1)
+        images = images.numpy()
+    images = np.asarray(images)
+    batched = images.ndim == 4
+    if images.ndim not in (3, 4) or images.shape[-1] != 3:
+        raise ValueError(f"images of shape {images.shape}: need (H, W, 3) or (B, H, W, 3) RGB")
+    if images.dtype != np.uint8:
+        images = np.clip(np.rint(images.astype(np.float64) * 255), 0, 255).astype(np.uint8)
+    return (images if batched else images[None]), batched
+
+
+def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
+    masks = np.asarray(masks.detach().cpu() if isinstance(masks, Tensor) else masks).astype(bool)
+    masks = masks.reshape(images.shape[:3]) if masks.size == images[..., 0].size else masks
+    if masks.shape != images.shape[:3]:
+        raise ValueError(f"masks of shape {masks.shape} do not match images {images.shape}")
+    return masks
+
+
+def reduce_to_focal(
+    rgb: np.ndarray, mask: np.ndarray, K: Tensor, focal: float
+) -> tuple[np.ndarray, np.ndarray, Tensor]:
+    """A view ``(H, W, 3)`` / ``(H, W)`` of intrinsics ``K`` area-averaged so that its focal
+    length is at most ``focal`` px (mask: more than half covered), with its new ``K``."""
+    import cv2
+
+    factor = float(K[0, 0]) / focal
+    if factor <= 1 + 1e-6:
+        return rgb, mask, K
+    height, width = mask.shape
+    size = (max(1, round(width / factor)), max(1, round(height / factor)))
+    rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    mask = cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+    K = torch.diag(torch.tensor([size[0] / width, size[1] / height, 1.0])) @ K
+    return rgb, mask, K
+
+
+class PoseEstimator:
+    """A trained model (``ours``, ``rpr`` or ``abs``) with the input recipe it was trained on.
+
+    Images of any size and intrinsics are warped into the training camera (exact for a pinhole
+    camera), centred on the object's mask when the model was trained centred, and reduced to
+    the training image size, as in training; the answer is turned back into the cameras of the
+    images passed.
+    """
+
+    def __init__(self, model: RelativePoseModule, render: RenderConfig, pair: PairConfig) -> None:
+        self.model = model.eval()
+        self.render = render
+        self.pair = pair
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def to(self, device: str | torch.device) -> "PoseEstimator":
+        self.model.to(device)
+        return self
+
+    def prepare(self, images: Array, masks: Array, K: Array | None = None) -> dict[str, Tensor]:
+        """The model's input of a batch of views (``prepare_views``): ``K`` ``(3, 3)`` or
+        ``(B, 3, 3)`` of the images; ``None``: the training camera's field of view at the
+        images' size. Images of a longer focal length (in pixels) than the training renders
+        are first area-averaged to it, as a render at that resolution would be."""
+        rgb, _ = _batched_images(images)
+        mask = _batched_masks(masks, rgb)
+        if K is None:
+            K = self.render.render_K.clone()
+            K[:2] *= rgb.shape[2] / self.render.render_size
+        K = torch.as_tensor(
+            np.asarray(K.cpu() if isinstance(K, Tensor) else K), dtype=torch.float32
+        )
+        K = K.expand(len(rgb), 3, 3)
+        views = [
+            reduce_to_focal(rgb[i], mask[i], K[i], float(self.render.render_K[0, 0]))
+            for i in range(len(rgb))
+        ]
+        shapes = {view[0].shape for view in views}
+        groups = [views] if len(shapes) == 1 else [[view] for view in views]
+        prepared = [
+            prepare_views(
+                np.stack([view[0] for view in group]),
+                np.stack([view[1] for view in group]),
+                np.broadcast_to(np.eye(4, dtype=np.float32), (len(group), 4, 4)),
+                self.render,
+                self.pair,
+                torch.stack([view[2] for view in group]),
+            )
+            for group in groups
+        ]
+        return {
+            key: torch.cat([part[key] for part in prepared]).to(self.device) for key in prepared[0]
+        }
+
+    def embed(self, prepared: dict[str, Tensor]) -> dict[str, Tensor]:
+        """``prepared`` with the images' ``features``, for a model that embeds images one by
+        one (so a servo loop embeds its fixed target once)."""
+        if hasattr(self.model, "pose_from_features") and "features" not in prepared:
+            with torch.no_grad():
+                prepared = {**prepared, "features": self.model.features(prepared["image"])}
+        return prepared
+
+    def pose_between(self, src: dict[str, Tensor], tar: dict[str, Tensor]) -> Tensor:
+        """The model's ``p`` ``(B, 7)`` float64 (on the CPU) from two ``prepare``d batches."""
+        if hasattr(self.model, "pose_from_features"):
+            src, tar = self.embed(src), self.embed(tar)
+            with torch.no_grad():
+                pose = self.model.pose_from_features(src["features"], tar["features"])
+        else:
+            batch = {"image_src": src["image"], "image_tar": tar["image"]}
+            with torch.no_grad():
+                pose = self.model.predict_pose(batch)
+        return pose.double().cpu()
+
+    def transform_between(
+        self,
+        pose: Tensor,
+        src: dict[str, Tensor],
+        tar: dict[str, Tensor],
+        distance_src: Tensor,
+    ) -> Tensor:
+        """``T_src_tar`` ``(B, 4, 4)`` float64 of the real cameras from the model's ``p``;
+        ``distance_src`` ``(B,)``: metres from the source camera to the object's centre (only a
+        centred model needs it, to place the object)."""
+        if not self.pair.centering:
+            return pose7_to_transform(pose)
+        return centred_pose_to_transform(
+            pose,
+            src["centering"].double().cpu(),
+            tar["centering"].double().cpu(),
+            src["scale"].double().cpu(),
+            tar["scale"].double().cpu(),
+            distance_src.double(),
+        )
+
+    def relative_pose(
+        self,
+        image_a: Array,
+        mask_a: Array,
+        image_b: Array,
+        mask_b: Array,
+        K: Array | None = None,
+        distance_a: float | Array = 1.0,
+        K_b: Array | None = None,
+    ) -> Array:
+        """``T_a_b``: the pose of camera ``b`` in camera ``a``'s frame, ``(4, 4)`` or
+        ``(B, 4, 4)`` float64 (numpy unless torch images were passed).
+
+        ``image_*``: RGB ``(H, W, 3)`` / ``(B, H, W, 3)`` uint8 or float in [0, 1] (torch
+        ``(B, 3, H, W)`` too), ``mask_*`` bool ``(H, W)`` / ``(B, H, W)``: the object's pixels.
+        ``K`` (and ``K_b``, default ``K``): the OpenCV intrinsics; ``None``: the training
+        camera's field of view. ``distance_a``: metres from camera ``a`` to the object's centre
+        (e.g. the median depth over ``mask_a``); from images alone a centred model's
+        translation is known up to this scale, so the default 1 gives it in those units.
+        """
+        return _like(self._relative(image_a, mask_a, image_b, mask_b, K, distance_a, K_b), image_a)
+
+    def _relative(self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None) -> Tensor:
+        src = self.prepare(image_a, mask_a, K)
+        tar = self.prepare(image_b, mask_b, K if K_b is None else K_b)
+        pose = self.pose_between(src, tar)
+        distance = torch.as_tensor(np.asarray(distance_a, dtype=np.float64)).expand(len(pose))
+        return self.transform_between(pose, src, tar, distance)
+
+    def next_camera_pose(
+        self,
+        image: Array,
+        mask: Array,
+        target_image: Array,
+        target_mask: Array,
+        T_world_cam: Array,
+        distance: float | Array,
+        K: Array | None = None,
+    ) -> Array:
+        """Where the camera should go to see the target view: ``T_world_cam @ T_cam_target``,
+        ``(4, 4)`` / ``(B, 4, 4)`` float64, for a control loop that moves a fraction of the way
+        each step. ``T_world_cam``: the current camera pose (OpenCV axes); ``distance``: metres
+        to the object's centre (the median depth over ``mask``); the rest as ``relative_pose``.
+        """
+        T_cam_target = self._relative(image, mask, target_image, target_mask, K, distance)
+        T_world_cam = torch.as_tensor(np.asarray(T_world_cam, dtype=np.float64))
+        return _like(T_world_cam @ T_cam_target, image)
+
+
+def _like(transform: Tensor, images: Array) -> Array:
+    """``transform`` as the kind (numpy / torch) and batching of ``images``."""
+    batched = np.ndim(images) == 4
+    result = transform if batched else transform[0]
+    return result if isinstance(images, Tensor) else result.numpy()
+
+
+def load(checkpoint: str | Path) -> PoseEstimator:
+    """The model of a ``fit`` checkpoint as a ``PoseEstimator`` (on the CPU; ``.to("cuda")``)."""
+    from .runs import load_run
+
+    run = load_run(checkpoint)
+    return PoseEstimator(run.model, run.render, run.pair)
