@@ -28,7 +28,6 @@ trainer:
         filename: last
         enable_version_counter: false
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
-    - class_path: wbvs_lightning.callbacks.HardObjectSampling  # the worst-learnt objects drawn more often
     - class_path: wbvs_lightning.callbacks.ServoEvalCallback
       init_args:
         episodes: ycb6.json

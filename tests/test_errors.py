@@ -49,6 +49,8 @@ def files(tmp_path: Path) -> dict[str, Path]:
     )
     (tmp_path / "meshes" / "my_object").mkdir(parents=True)
     (tmp_path / "meshes" / "my_object" / "textured.obj").write_text("")
+    (tmp_path / "one_frame").mkdir()
+    (tmp_path / "one_frame" / "transforms.json").write_text(json.dumps({"frames": [{}]}))
     points_mesh = tmp_path / "points.obj"
     points_mesh.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\n")
 
@@ -81,6 +83,7 @@ def files(tmp_path: Path) -> dict[str, Path]:
         "unknown_grid": unknown_grid,
         "meshes": tmp_path / "meshes",
         "points_mesh": points_mesh,
+        "one_frame": tmp_path / "one_frame",
         "grey_mesh": textured_box(tmp_path / "grey.obj", textured=False),
         "mm_mesh": textured_box(tmp_path / "mm.glb", extents=(80, 50, 120)),
         **made,
@@ -138,6 +141,14 @@ CASES = {
     "mesh with no faces": (fit("--data.objects=[{points_mesh}]"), "has no faces"),
     "mesh with no texture": (fit("--data.objects=[{grey_mesh}]"), "no texture or colours"),
     "mesh in millimetres": (fit("--data.objects=[{mm_mesh}]"), "apply_scale(0.001)"),
+    "views folder without transforms.json": (
+        fit("--data.mode=folder", "--data.objects=[{meshes}]"),
+        "transforms.json not found",
+    ),
+    "views folder with one frame": (
+        fit("--data.mode=folder", "--data.objects=[{one_frame}]"),
+        "a pair needs at least 2 views",
+    ),
     "missing mesh file": (fit("--data.objects=[/nowhere/box.glb]"), "mesh file /nowhere/box.glb"),
     "truncated checkpoint": (
         ["servo", "--controller", "ours", "--ckpt", "{truncated}"],

@@ -31,7 +31,8 @@ def test_training_summary_reads_start_end_best_wall_time_and_objects(tmp_path):
     assert row["end_rot_err_median/can"] == 60.0
     assert row["wall_min"] == pytest.approx(10.0)
     write_summary([row], tmp_path / "out")
-    table = (tmp_path / "out" / "summary.md").read_text().splitlines()
+    text = (tmp_path / "out" / "summary.md").read_text()
+    table = [" ".join(line.split()) for line in text.splitlines()]  # without the padding
     assert table[0].startswith("| run | steps |") and "wall min" in table[0]
     assert table[2].startswith("| a | 400 | 120.0 | 45.0 | 52.0 |")
     assert table[2].endswith("| 10.0 |")

@@ -163,6 +163,7 @@ def test_a_sweep_runs_skips_finished_points_resumes_and_records_a_crash(tmp_path
 
     main(["report-sweep", str(out / "my_sweep"), "--out", str(tmp_path / "ablations")])
     table = capsys.readouterr().out
+    table = " ".join(table.split())  # without the padding
     assert "| max_loss | seeds | not finished |" in table and "| 1e-09 | 0 | 1 |" in table
     copied = (tmp_path / "ablations" / "my_sweep.csv").read_text()
     assert "run_dir" not in copied and "training loss is" in copied

@@ -5,7 +5,6 @@ Layout read: ``results/servo/<run>/episodes.csv`` (``python -m wbvs_lightning se
 ``results/ablations/<sweep>.csv`` (``python -m wbvs_lightning report-sweep``).
 """
 
-import math
 import os
 from pathlib import Path
 
@@ -15,6 +14,9 @@ import pandas as pd
 from .servo.metrics import pcs
 from .servo.report import TOLERANCES, read_results, summarise
 from .sweep import INDEX_COLUMNS, SEED_KEY
+from .tables import markdown_table
+
+__all__ = ["markdown_table"]  # the notebook's writer too
 
 RESULTS_ENV = "WBVS_RESULTS"
 
@@ -22,24 +24,6 @@ RESULTS_ENV = "WBVS_RESULTS"
 def results_dir() -> Path:
     """``$WBVS_RESULTS`` if set, else ``results/`` of this repository."""
     return Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[1] / "results")
-
-
-def markdown_table(frame: pd.DataFrame, digits: int = 4) -> str:
-    """A GitHub markdown table of a frame with its index as the first column; floats to
-    ``digits`` significant digits."""
-
-    def cell(value) -> str:
-        if isinstance(value, float):
-            return "-" if math.isnan(value) else f"{value:.{digits}g}"
-        return str(value)
-
-    index_name = ", ".join(str(n) for n in frame.index.names if n is not None)
-    header = [index_name, *map(str, frame.columns)]
-    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
-    for name, row in frame.astype(object).iterrows():
-        label = ", ".join(map(str, name)) if isinstance(name, tuple) else str(name)
-        lines.append("| " + " | ".join([label, *map(cell, row.tolist())]) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def servo_episodes(results: Path, run: str) -> list[dict]:

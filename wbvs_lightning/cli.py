@@ -24,6 +24,7 @@ TOOLS = {
     "report-training": "summarise runs/<name> and runs/init_<name> into results/training",
     "servo": "closed-loop servo benchmark of a controller over an episodes file",
     "make-episodes": "generate a seeded, reachable wide-baseline episodes file",
+    "export-views": "render a view bank and write it as views folders (transforms.json)",
     "report-servo": "compare servo runs: Table I markdown and a PCS plot of them all",
     "sweep": "run a sweep file's grid of fits locally (or export it as a wandb sweep)",
     "report-sweep": "copy sweep indexes into results/ablations and print their seed-mean tables",
@@ -228,6 +229,39 @@ def make_episodes(argv: list[str]) -> None:
     print(f"wrote {len(episodes)} episodes to {args.out}")
 
 
+def export_views(argv: list[str]) -> None:
+    parser = tool_parser("export-views")
+    parser.add_argument("--out", type=Path, required=True, help="one folder per object goes here")
+    parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
+    parser.add_argument("--views-per-object", type=int, default=100)
+    parser.add_argument("--image-size", type=int, default=128, help="px of the written views")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--asset-root", default=None)
+    parser.add_argument("--cache-dir", default="runs/cache", help="where the bank is rendered")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing folders")
+    args = parser.parse_args(argv)
+    from .data.folders import write_views_folder
+    from .data.sources import ViewBank
+    from .sim.assets import load_objects
+    from .sim.scene import RenderConfig
+
+    assets = load_objects(args.objects, args.asset_root)
+    existing = [a.object_id for a in assets if (args.out / a.object_id).exists()]
+    if existing and not args.overwrite:
+        raise FileExistsError(f"{args.out} already holds {existing} (pass --overwrite)")
+    render = RenderConfig(image_size=args.image_size, supersample=1)
+    bank = ViewBank(assets, render, args.views_per_object, args.seed, args.cache_dir).build()
+    for asset, arrays in zip(assets, bank.arrays, strict=True):
+        folder = write_views_folder(
+            args.out / asset.object_id,
+            arrays["rgb"],
+            arrays["mask"],
+            arrays["T_world_cam"],
+            render.render_K.numpy(),
+        )
+        print(f"wrote {folder}/transforms.json ({len(arrays['rgb'])} views)")
+
+
 def report_servo(argv: list[str]) -> None:
     parser = tool_parser("report-servo")
     parser.add_argument("runs", nargs="+", type=Path, help="servo run folders")
@@ -307,6 +341,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 USER_ERRORS = (
     ValueError,
     FileNotFoundError,
+    FileExistsError,
     PermissionError,
     MemoryError,
     FloatingPointError,

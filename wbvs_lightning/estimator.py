@@ -6,6 +6,7 @@ frame ``a``; cameras are OpenCV (x right, y down, z forward; pixel centres at ``
 the OpenCV intrinsics of the images passed.
 """
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import torch
 from torch import Tensor
 
 from .data.pairs import PairConfig, prepare_views
-from .geometry import centred_pose_to_transform, pose7_to_transform
+from .geometry import centred_pose_to_transform, intrinsics_from_fov, pose7_to_transform
 from .models import RelativePoseModule
 from .sim.scene import RenderConfig
 
@@ -87,14 +88,14 @@ class PoseEstimator:
 
     def prepare(self, images: Array, masks: Array, K: Array | None = None) -> dict[str, Tensor]:
         """The model's input of a batch of views (``prepare_views``): ``K`` ``(3, 3)`` or
-        ``(B, 3, 3)`` of the images; ``None``: the training camera's field of view at the
-        images' size. Images of a longer focal length (in pixels) than the training renders
+        ``(B, 3, 3)`` of the images; ``None``: the training camera's (vertical) field of view at
+        the images' size. Images of a longer focal length (in pixels) than the training renders
         are first area-averaged to it, as a render at that resolution would be."""
         rgb, _ = _batched_images(images)
         mask = _batched_masks(masks, rgb)
         if K is None:
-            K = self.render.render_K.clone()
-            K[:2] *= rgb.shape[2] / self.render.render_size
+            height, width = rgb.shape[1:3]
+            K = intrinsics_from_fov(math.radians(self.render.fov_deg), width, height)
         K = torch.as_tensor(
             np.asarray(K.cpu() if isinstance(K, Tensor) else K), dtype=torch.float32
         )

@@ -3,6 +3,10 @@
 import csv
 from pathlib import Path
 
+import pandas as pd
+
+from .tables import markdown_table
+
 METRICS = [
     "rot_err_median",
     "rot_err_mean",
@@ -90,10 +94,6 @@ def write_summary(rows: list[dict], out: Path) -> None:
         writer = csv.DictWriter(handle, fieldnames=fields, restval="")
         writer.writeheader()
         writer.writerows(rows)
-    lines = [
-        "| " + " | ".join(title for title, _, _ in COLUMNS) + " |",
-        "|" + "---|" * len(COLUMNS),
-    ]
-    for row in rows:
-        lines.append("| " + " | ".join(fmt.format(row[key]) for _, key, fmt in COLUMNS) + " |")
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    frame = pd.DataFrame([{title: row[key] for title, key, _ in COLUMNS} for row in rows])
+    formats = {title: fmt for title, _, fmt in COLUMNS}
+    (out / "summary.md").write_text(markdown_table(frame, formats, index=False))

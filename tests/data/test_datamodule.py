@@ -142,7 +142,11 @@ def test_precomputed_views_give_the_same_pairs(tmp_path, centering):
         assert a.keys() == b.keys()
         for key in a:
             assert a[key].dtype == b[key].dtype, key
-            assert torch.allclose(a[key].float(), b[key].float(), atol=1e-4), key
+            # the prepared images are kept as uint8: at most half a grey level off
+            tolerance = 0.5 / 255 + 1e-6 if key.startswith("image") else 1e-4
+            assert torch.allclose(a[key].float(), b[key].float(), atol=tolerance), key
+    prepared = precomputed.prepared_views()[0]
+    assert prepared["image"].dtype == torch.uint8 and prepared["mask"].dtype == torch.bool
     # a worker gets the dataset without its prepared views and makes them itself
     assert pickle.loads(pickle.dumps(precomputed))._prepared is None
 
@@ -151,7 +155,7 @@ def test_precomputed_views_refuse_online_mode_and_too_little_memory(tmp_path, mo
     with pytest.raises(ValueError, match="data.precompute_views"):
         datamodule(tmp_path, mode="online", precompute_views=True)
     dataset = datamodule(tmp_path, mode="bank", precompute_views=True).dataset("train")
-    monkeypatch.setattr(sources_module.os, "sysconf", lambda name: 1)
+    monkeypatch.setattr(sources_module, "available_memory_bytes", lambda: 1000)
     with pytest.raises(MemoryError, match="data.precompute_views=false"):
         dataset[0]
 

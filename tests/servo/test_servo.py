@@ -169,6 +169,7 @@ def test_servo_run_resumes_and_reports(tmp_path, episodes):
     run_benchmark("oracle", path, out, progress=False)
     assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
     table = compare_runs([out], tmp_path / "compare")
+    table = " ".join(table.split())  # without the padding
     assert "| run " in table and "| 003_cracker_box |" in table
     assert (tmp_path / "compare" / "pcs.png").is_file()
     one = episodes[0].object_id

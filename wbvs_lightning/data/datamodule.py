@@ -84,9 +84,12 @@ class PairDataset(Dataset):
             return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
         src, tar = self.source.draw_pair_indices(object_index, self.pair, rng)
         views = self.prepared_views()[object_index]
+        src_view, tar_view = ({key: value[i] for key, value in views.items()} for i in (src, tar))
+        for view in (src_view, tar_view):
+            view["image"] = view["image"].float() / 255
         return prepared_to_pair(
-            {key: value[src] for key, value in views.items()},
-            {key: value[tar] for key, value in views.items()},
+            src_view,
+            tar_view,
             object_index,
             self.render,
             self.pair,
@@ -152,8 +155,9 @@ class PairDataModule(L.LightningDataModule):
         num_workers: DataLoader worker processes, started with ``spawn`` (SAPIEN cannot survive
             a fork after rendering).
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process
-            and keep them in memory (about ``13 * image_size**2`` bytes a view), so that a pair
-            costs two look-ups instead of two warps.
+            and keep them in memory (uint8, ``4 * image_size**2`` bytes a view; refused beyond
+            half the available memory), so that a pair costs two look-ups instead of two warps
+            (its images at most 0.5/255 from the warped ones).
     """
 
     def __init__(

@@ -18,7 +18,8 @@ import torch
 from PIL import Image
 
 from ..sim.scene import RenderConfig
-from .pairs import PairConfig, draw_pair_indices, prepare_views
+from .pairs import PairConfig, draw_pair_indices
+from .sources import check_memory, prepare_compact
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips y and z; its own inverse
 INTRINSICS = ("fl_x", "fl_y", "cx", "cy", "w", "h")
@@ -195,22 +196,12 @@ class FolderSource:
     def build(self, progress: bool = True) -> "FolderSource":
         return self
 
-    def prepare(self, config: PairConfig, chunk: int = 256) -> list[dict[str, torch.Tensor]]:
-        prepared = []
-        for views in self.views:
-            parts = [
-                prepare_views(
-                    views.rgb[start : start + chunk],
-                    views.mask[start : start + chunk],
-                    views.T_world_cam[start : start + chunk],
-                    self.render_config,
-                    config,
-                    views.K[start : start + chunk],
-                )
-                for start in range(0, len(views), chunk)
-            ]
-            prepared.append({key: torch.cat([p[key] for p in parts]) for key in parts[0]})
-        return prepared
+    def prepare(self, config: PairConfig) -> list[dict[str, torch.Tensor]]:
+        check_memory(sum(len(v) for v in self.views), self.render_config.image_size)
+        return [
+            prepare_compact(v.rgb, v.mask, v.T_world_cam, self.render_config, config, v.K)
+            for v in self.views
+        ]
 
     def draw_pair_indices(
         self, object_index: int, config: PairConfig, rng: np.random.Generator

@@ -82,6 +82,61 @@ def check_writable(directory: Path, key: str) -> None:
         ) from error
 
 
+BYTES_PER_PREPARED_PIXEL = 4  # uint8 RGB and a bool mask
+
+
+def available_memory_bytes() -> int:
+    """``MemAvailable`` of ``/proc/meminfo`` (what can be allocated without swapping), else the
+    free physical pages."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+
+
+def check_memory(views: int, image_size: int) -> None:
+    """Refuse to prepare ``views`` views in memory when they would take over half of what is
+    available now."""
+    needed = views * (BYTES_PER_PREPARED_PIXEL * image_size**2 + 256)
+    available = available_memory_bytes()
+    if needed > available / 2:
+        raise MemoryError(
+            f"data.precompute_views needs about {needed / 2**30:.2f} GiB per process for {views}"
+            f" views at {image_size} px, over half of the {available / 2**30:.1f} GiB available;"
+            " set data.precompute_views=false, or use fewer views or smaller images"
+        )
+
+
+def prepare_compact(
+    rgb: np.ndarray,
+    mask: np.ndarray,
+    T_world_cam: np.ndarray,
+    render: RenderConfig,
+    config: PairConfig,
+    K: np.ndarray | None = None,
+    chunk: int = 256,
+) -> dict[str, torch.Tensor]:
+    """``prepare_views`` of ``N`` views, ``chunk`` at a time, with the images stored as uint8
+    (``image`` ``(N, 3, h, w)``; ``PairDataset`` turns a pair's back into float in [0, 1], at
+    most 0.5/255 off): 4 bytes a pixel instead of 13."""
+    parts = []
+    for start in range(0, len(rgb), chunk):
+        part = prepare_views(
+            rgb[start : start + chunk],
+            mask[start : start + chunk],
+            T_world_cam[start : start + chunk],
+            render,
+            config,
+            None if K is None else K[start : start + chunk],
+        )
+        part["image"] = (part["image"] * 255).round_().to(torch.uint8)
+        parts.append(part)
+    return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+
 class ViewBank:
     """``views_per_object`` views of each object, rendered once into ``cache_dir`` and reused
     while their key (render config, objects and their mesh contents, count, seed) matches.
@@ -202,31 +257,16 @@ class ViewBank:
             T_world_cam=np.array(arrays["T_world_cam"][view_index]),
         )
 
-    def prepare(self, config: PairConfig, chunk: int = 256) -> list[dict[str, torch.Tensor]]:
-        """Per object, every bank view through ``prepare_views`` (batched over the views)."""
-        size = self.render_config.image_size
-        needed = len(self.objects) * self.views_per_object * (13 * size**2 + 256)
-        available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-        if needed > available / 2:
-            raise MemoryError(
-                f"data.precompute_views needs about {needed / 2**30:.1f} GiB per process for "
-                f"{self.views_per_object} views per object at {size} px, over half of this "
-                "machine's memory; set data.precompute_views=false"
+    def prepare(self, config: PairConfig) -> list[dict[str, torch.Tensor]]:
+        """Per object, every bank view through ``prepare_views``, kept compact
+        (``prepare_compact``)."""
+        check_memory(len(self.objects) * self.views_per_object, self.render_config.image_size)
+        return [
+            prepare_compact(
+                arrays["rgb"], arrays["mask"], arrays["T_world_cam"], self.render_config, config
             )
-        prepared = []
-        for arrays in self.arrays:
-            parts = [
-                prepare_views(
-                    arrays["rgb"][start : start + chunk],
-                    arrays["mask"][start : start + chunk],
-                    arrays["T_world_cam"][start : start + chunk],
-                    self.render_config,
-                    config,
-                )
-                for start in range(0, len(arrays["rgb"]), chunk)
-            ]
-            prepared.append({key: torch.cat([p[key] for p in parts]) for key in parts[0]})
-        return prepared
+            for arrays in self.arrays
+        ]
 
     def draw_pair_indices(
         self, object_index: int, config: PairConfig, rng: np.random.Generator

@@ -3,11 +3,13 @@ per initial rotation band), PCS-vs-tolerance plot and labelled trajectory strips
 
 import csv
 import json
+import math
 from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
 
+from .. import tables
 from .loop import EpisodeResult
 from .metrics import pcs, strict_success
 
@@ -155,19 +157,19 @@ def markdown_table(blocks: dict[str, dict], first: str) -> str:
     """One row per block (a summary ``_block``) with the columns of ``TABLE_COLUMNS``."""
     import pandas as pd
 
-    table = pd.DataFrame(
+    frame = pd.DataFrame(
         [
             {first: name}
             | {
-                column[0]: column[1].format(
-                    block[column[2]] * (column[3] if len(column) > 3 else 1)
-                )
+                column[0]: block[column[2]] * (column[3] if len(column) > 3 else 1)
                 for column in TABLE_COLUMNS
             }
             for name, block in blocks.items()
         ]
     )
-    return table.to_markdown(index=False, disable_numparse=True)
+    return tables.markdown_table(
+        frame, {column[0]: column[1] for column in TABLE_COLUMNS}, index=False
+    )
 
 
 def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
@@ -257,14 +259,12 @@ def compare_runs(run_dirs: list[Path], out: Path) -> str:
     objects = sorted({o for s in summaries.values() for o in s["per_object"]})
     per_object = pd.DataFrame(
         {
-            name: [
-                f"{s['per_object'][o]['pcs_0.03']:.2f}" if o in s["per_object"] else "-"
-                for o in objects
-            ]
+            name: [s["per_object"].get(o, {}).get("pcs_0.03", math.nan) for o in objects]
             for name, s in summaries.items()
         },
         index=objects,
-    ).to_markdown(disable_numparse=True)
+    )
+    per_object = tables.markdown_table(per_object, dict.fromkeys(summaries, "{:.2f}"))
     table = f"{overall}\n\nPCS_0.03 per object:\n\n{per_object}\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.md").write_text(table)
