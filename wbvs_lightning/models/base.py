@@ -160,13 +160,15 @@ class RelativePoseModule(L.LightningModule):
 
     def log_per_object(self, key: str, values: Tensor, objects: Tensor) -> None:
         """Log the mean of ``values`` ``(N,)`` over each object of ``objects`` ``(N,)`` that
-        the batch holds, as ``<key>/<object id>`` (e.g. for ``HardObjectSampling``)."""
-        self.log_dict(
-            {
-                f"{key}/{self.object_name(index)}": values[objects == index].mean()
-                for index in objects.unique().tolist()
-            }
-        )
+        the batch holds, as ``<key>/<object id>`` (e.g. for ``HardObjectSampling``); an epoch's
+        value weighs each batch by its count of that object."""
+        for index in objects.unique().tolist():
+            chosen = objects == index
+            self.log(
+                f"{key}/{self.object_name(index)}",
+                values[chosen].mean(),
+                batch_size=int(chosen.sum()),
+            )
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         self._evaluate(batch, "val")

@@ -1,7 +1,6 @@
 """Feature extractor ``f``: a torchvision trunk (the paper's ResNet18, or a lighter one) and three
 MLP layers (the paper's "Implementation")."""
 
-from functools import partial
 from typing import Literal
 
 import torch
@@ -33,12 +32,6 @@ BACKBONES = {
 }
 
 
-def group_norm(groups: int, channels: int, **_) -> nn.GroupNorm:
-    """A torchvision ``norm_layer`` (called with the channel count, and by some trunks with
-    BatchNorm's ``eps``/``momentum``, which GroupNorm does without)."""
-    return nn.GroupNorm(groups, channels)
-
-
 class FeatureExtractor(nn.Module):
     """``f: (B, 3, H, W) -> (B, feature_dim)``.
 
@@ -54,13 +47,8 @@ class FeatureExtractor(nn.Module):
         compile: run the trunk through ``torch.compile`` (inductor; needs a C++ compiler on
             CPU). The compiled graph is built at the first call and is not saved: checkpoints
             hold the plain trunk's weights.
-        norm: ``batch`` (the torchvision trunks' BatchNorm) or ``group``: GroupNorm of 8 groups
-            in the trunk and LayerNorm in the MLP, which normalise each image on its own, so
-            that an object's features do not depend on the other objects of its batch, and
-            train and eval normalise alike (not for ``shufflenet_v2_x1_0``, nor ImageNet
-            weights, which are BatchNorm's).
 
-    The MLP is Linear-norm-ReLU, Linear-norm-ReLU, Linear: the last layer has no ReLU so that
+    The MLP is Linear-BN-ReLU, Linear-BN-ReLU, Linear: the last layer has no ReLU so that
     features can take any sign. Inputs are in [0, 1] and normalised with ImageNet statistics.
     """
 
@@ -72,7 +60,6 @@ class FeatureExtractor(nn.Module):
         hidden_dim: int = 512,
         channels_last: bool = False,
         compile: bool = False,
-        norm: Literal["batch", "group"] = "batch",
     ) -> None:
         super().__init__()
         if feature_dim < 1:
@@ -81,28 +68,19 @@ class FeatureExtractor(nn.Module):
             raise ValueError(f"backbone={backbone!r} is unknown; choose one of {sorted(BACKBONES)}")
         if weights not in (None, "imagenet"):
             raise ValueError(f"weights={weights!r} must be null or 'imagenet'")
-        if norm not in ("batch", "group"):
-            raise ValueError(f"norm={norm!r} must be 'batch' or 'group'")
-        if norm == "group" and (weights is not None or backbone == "shufflenet_v2_x1_0"):
-            raise ValueError(
-                f"norm='group' needs weights=null and a resnet or mobilenet backbone (got "
-                f"weights={weights!r}, backbone={backbone!r})"
-            )
         build, weight_enum, trunk_dim, classifier = BACKBONES[backbone]
-        options = {"norm_layer": partial(group_norm, 8)} if norm == "group" else {}
-        trunk = build(weights=weight_enum.DEFAULT if weights == "imagenet" else None, **options)
+        trunk = build(weights=weight_enum.DEFAULT if weights == "imagenet" else None)
         setattr(trunk, classifier, nn.Identity())
         self.channels_last = channels_last
         self.trunk = trunk.to(memory_format=torch.channels_last) if channels_last else trunk
         self.compile = compile
         self.feature_dim = feature_dim
-        head_norm = nn.LayerNorm if norm == "group" else nn.BatchNorm1d
         self.mlp = nn.Sequential(
             nn.Linear(trunk_dim, hidden_dim),
-            head_norm(hidden_dim),
+            nn.BatchNorm1d(hidden_dim),
             nn.ReLU(inplace=True),
             nn.Linear(hidden_dim, hidden_dim),
-            head_norm(hidden_dim),
+            nn.BatchNorm1d(hidden_dim),
             nn.ReLU(inplace=True),
             nn.Linear(hidden_dim, feature_dim),
         )
