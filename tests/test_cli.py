@@ -96,8 +96,9 @@ def test_fit_learns_on_a_fixed_batch():
         "image_src": torch.rand(8, 3, 32, 32),
         "image_tar": torch.rand(8, 3, 32, 32),
         "pose": torch.tensor([[0, 0, 0, 0.9, 0.3, 0.3, 0.1]]).expand(8, 7),
+        "object_index": torch.zeros(8, dtype=torch.long),
     }
-    model.log_dict = lambda *args, **kwargs: None
+    model.log_dict = model.log = lambda *args, **kwargs: None
     model.check_loss = lambda loss: None
     losses = []
     for _ in range(15):
