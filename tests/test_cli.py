@@ -259,3 +259,30 @@ def test_seed_everything_changes_the_model_and_data_seed_the_data(tmp_path):
     assert torch.equal(pair["image_src"], same_pair["image_src"])
     _, other_pair = build("--seed_everything=0", "--data.seed=1")
     assert not torch.equal(pair["image_src"], other_pair["image_src"])
+
+
+@pytest.mark.parametrize(
+    "tool, module, function",
+    [
+        ("preview", "wbvs_lightning.data.preview", "save_contact_sheet"),
+        ("export-views", "wbvs_lightning.data.folders", "export_views"),
+    ],
+)
+def test_a_tools_defaults_are_its_functions(tool, module, function, monkeypatch, tmp_path):
+    import functools
+    import importlib
+    import inspect
+
+    from wbvs_lightning.cli import main
+
+    target = importlib.import_module(module)
+    original = getattr(target, function)
+    signature = inspect.signature(original)
+    calls = []
+    recorder = functools.wraps(original)(lambda *args: calls.append(args) or [])
+    monkeypatch.setattr(target, function, recorder)
+    main([tool, "--out", str(tmp_path / "out")])
+    bound = signature.bind(*calls[0]).arguments
+    for name, parameter in signature.parameters.items():
+        if parameter.default is not inspect.Parameter.empty and name in bound:
+            assert bound[name] == parameter.default, name

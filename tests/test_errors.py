@@ -193,3 +193,8 @@ def test_the_matrix_has_every_kind_of_bad_input():
 def test_debug_keeps_the_traceback(tmp_path):
     with pytest.raises(ValueError, match="must be at least 1"):
         main(fit("--data.batch_size=0", f"--data.cache_dir={tmp_path}", "--debug"))
+
+
+def test_the_errors_page_lists_every_case():
+    page = (ROOT / "docs" / "errors.md").read_text()
+    assert [case for case in CASES if f"| {case} |" not in page] == []

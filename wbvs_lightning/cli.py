@@ -5,6 +5,7 @@
 """
 
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -35,17 +36,22 @@ def tool_parser(name: str) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(prog=f"python -m wbvs_lightning {name}", description=TOOLS[name])
 
 
+def default_of(function, parameter: str):
+    """A parameter's default in the function a tool runs: the one place a tool's default is set."""
+    return inspect.signature(function).parameters[parameter].default
+
+
 def preview(argv: list[str]) -> None:
+    from .data.preview import save_contact_sheet
+
     parser = tool_parser("preview")
     parser.add_argument("--out", type=Path, default=Path("results/data_preview.png"))
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--asset-root", default=None)
-    parser.add_argument("--image-size", type=int, default=128)
-    parser.add_argument("--pairs-per-object", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
+    for name in ("image_size", "pairs_per_object", "seed"):
+        flag = f"--{name.replace('_', '-')}"
+        parser.add_argument(flag, type=int, default=default_of(save_contact_sheet, name))
     args = parser.parse_args(argv)
-    from .data.preview import save_contact_sheet
-
     out = save_contact_sheet(
         args.out, args.objects, args.asset_root, args.image_size, args.pairs_per_object, args.seed
     )
@@ -129,6 +135,7 @@ def servo(argv: list[str]) -> None:
     from .servo.controllers import CONTROLLERS, DEFAULT_FINE
     from .servo.fine import FINE_STAGES
     from .servo.loop import LoopConfig
+    from .servo.run import default_out, run_benchmark
 
     loop = LoopConfig()
     parser = tool_parser("servo")
@@ -147,8 +154,9 @@ def servo(argv: list[str]) -> None:
         "--image-size", type=int, default=None, help="wrist camera px (default: the episodes')"
     )
     parser.add_argument("--fine", choices=list(FINE_STAGES), default=DEFAULT_FINE)
-    parser.add_argument("--handover-deg", type=float, default=10.0)
-    parser.add_argument("--handover-m", type=float, default=0.03)
+    for name in ("handover_deg", "handover_m"):
+        flag = f"--{name.replace('_', '-')}"
+        parser.add_argument(flag, type=float, default=default_of(run_benchmark, name))
     parser.add_argument("--max-steps", type=int, default=loop.max_steps)
     parser.add_argument("--coarse-gain", type=float, default=loop.coarse_gain)
     parser.add_argument("--fine-gain", type=float, default=loop.fine_gain)
@@ -162,7 +170,6 @@ def servo(argv: list[str]) -> None:
     parser.add_argument("--objects", nargs="+", default=None, help="only these objects' episodes")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
-    from .servo.run import default_out, run_benchmark
 
     # bad settings, episodes, checkpoints or output folders raise the project's errors, which
     # main() prints as one line
@@ -193,22 +200,32 @@ def servo(argv: list[str]) -> None:
 
 
 def make_episodes(argv: list[str]) -> None:
+    from .servo.episodes import generate_episodes
+
     parser = tool_parser("make-episodes")
     parser.add_argument("--out", type=Path, required=True, help="the episodes JSON to write")
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--per-object", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=default_of(generate_episodes, "seed"))
     parser.add_argument(
-        "--baseline-deg", type=float, nargs=2, default=[30.0, 150.0], metavar=("LOW", "HIGH")
+        "--baseline-deg",
+        type=float,
+        nargs=2,
+        default=list(default_of(generate_episodes, "baseline_deg")),
+        metavar=("LOW", "HIGH"),
     )
-    parser.add_argument("--candidates", type=int, default=96, help="camera poses tried per object")
+    parser.add_argument(
+        "--candidates",
+        type=int,
+        default=default_of(generate_episodes, "candidates"),
+        help="camera poses tried per object",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
     if args.out.exists() and not args.overwrite:
-        print(f"error: {args.out} exists (pass --overwrite to replace it)", file=sys.stderr)
-        sys.exit(2)
-    from .servo.episodes import generate_episodes, save_episodes
+        raise FileExistsError(f"{args.out} exists (pass --overwrite to replace it)")
+    from .servo.episodes import save_episodes
     from .sim.assets import is_mesh_path, load_objects
     from .sim.robot import PandaKinematics, RobotSceneConfig
 
@@ -230,36 +247,33 @@ def make_episodes(argv: list[str]) -> None:
 
 
 def export_views(argv: list[str]) -> None:
+    from .data.folders import export_views as export
+
     parser = tool_parser("export-views")
     parser.add_argument("--out", type=Path, required=True, help="one folder per object goes here")
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
-    parser.add_argument("--views-per-object", type=int, default=100)
-    parser.add_argument("--image-size", type=int, default=128, help="px of the written views")
-    parser.add_argument("--seed", type=int, default=0)
+    for name, kind in [("views_per_object", int), ("image_size", int), ("seed", int)]:
+        parser.add_argument(
+            f"--{name.replace('_', '-')}", type=kind, default=default_of(export, name)
+        )
     parser.add_argument("--asset-root", default=None)
-    parser.add_argument("--cache-dir", default="runs/cache", help="where the bank is rendered")
+    parser.add_argument(
+        "--cache-dir", default=default_of(export, "cache_dir"), help="where the bank is rendered"
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace existing folders")
     args = parser.parse_args(argv)
-    from .data.folders import write_views_folder
-    from .data.sources import ViewBank
-    from .sim.assets import load_objects
-    from .sim.scene import RenderConfig
-
-    assets = load_objects(args.objects, args.asset_root)
-    existing = [a.object_id for a in assets if (args.out / a.object_id).exists()]
-    if existing and not args.overwrite:
-        raise FileExistsError(f"{args.out} already holds {existing} (pass --overwrite)")
-    render = RenderConfig(image_size=args.image_size, supersample=1)
-    bank = ViewBank(assets, render, args.views_per_object, args.seed, args.cache_dir).build()
-    for asset, arrays in zip(assets, bank.arrays, strict=True):
-        folder = write_views_folder(
-            args.out / asset.object_id,
-            arrays["rgb"],
-            arrays["mask"],
-            arrays["T_world_cam"],
-            render.render_K.numpy(),
-        )
-        print(f"wrote {folder}/transforms.json ({len(arrays['rgb'])} views)")
+    folders = export(
+        args.out,
+        args.objects,
+        args.views_per_object,
+        args.image_size,
+        args.seed,
+        args.asset_root,
+        args.cache_dir,
+        args.overwrite,
+    )
+    for folder in folders:
+        print(f"wrote {folder}/transforms.json")
 
 
 def report_servo(argv: list[str]) -> None:

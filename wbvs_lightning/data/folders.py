@@ -224,3 +224,37 @@ def split_views(views: FolderViews, eval_views: int, seed: int) -> dict[str, Fol
         "test": views.subset(order[eval_views : 2 * eval_views]),
         "train": views.subset(order[2 * eval_views :]),
     }
+
+
+def export_views(
+    out: str | Path,
+    object_ids: list[str],
+    views_per_object: int = 100,
+    image_size: int = 128,
+    seed: int = 0,
+    asset_root: str | None = None,
+    cache_dir: str | Path = "runs/cache",
+    overwrite: bool = False,
+) -> list[Path]:
+    """Render a bank of ``views_per_object`` views of each object (cached in ``cache_dir``) at
+    ``image_size`` px and write it as one views folder per object under ``out``."""
+    from ..sim.assets import load_objects
+    from .sources import ViewBank
+
+    out = Path(out)
+    assets = load_objects(object_ids, asset_root)
+    existing = [a.object_id for a in assets if (out / a.object_id).exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"{out} already holds {existing} (pass --overwrite to replace them)")
+    render = RenderConfig(image_size=image_size, supersample=1)
+    bank = ViewBank(assets, render, views_per_object, seed, cache_dir).build()
+    return [
+        write_views_folder(
+            out / asset.object_id,
+            arrays["rgb"],
+            arrays["mask"],
+            arrays["T_world_cam"],
+            render.render_K.numpy(),
+        )
+        for asset, arrays in zip(assets, bank.arrays, strict=True)
+    ]

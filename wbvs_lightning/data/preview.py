@@ -15,7 +15,7 @@ def save_contact_sheet(
     object_ids: list[str],
     asset_root: str | None = None,
     image_size: int = 128,
-    pairs_per_object: int = 2,
+    pairs_per_object: int = 1,
     seed: int = 0,
 ) -> Path:
     """Render ``pairs_per_object`` wide-baseline pairs per object and save, per pair, the raw

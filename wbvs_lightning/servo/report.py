@@ -185,8 +185,8 @@ def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
     text = "\n\n".join(
         [
             f"Controller: {controller}",
-            markdown_table({**summary["per_object"], "overall": overall}, "object"),
-            markdown_table(summary["per_band_deg"], "initial rotation (deg)"),
+            markdown_table({**summary["per_object"], "overall": overall}, "object").rstrip(),
+            markdown_table(summary["per_band_deg"], "initial rotation (deg)").rstrip(),
             timing,
         ]
     )
@@ -265,7 +265,7 @@ def compare_runs(run_dirs: list[Path], out: Path) -> str:
         index=objects,
     )
     per_object = tables.markdown_table(per_object, dict.fromkeys(summaries, "{:.2f}"))
-    table = f"{overall}\n\nPCS_0.03 per object:\n\n{per_object}\n"
+    table = f"{overall}\nPCS_0.03 per object:\n\n{per_object}"
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.md").write_text(table)
     plot_pcs(
