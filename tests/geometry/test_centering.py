@@ -7,11 +7,16 @@ import torch
 from wbvs_lightning.geometry import (
     centering_to_homography,
     centred_camera_pose,
+    centred_pose_to_transform,
     homography_apply,
     intrinsics_from_fov,
     masks_to_centering,
     pixels_to_rays,
+    random_rotation,
     rays_to_centering_rotation,
+    rotation_translation_to_transform,
+    transform_invert,
+    transform_to_pose7,
     warp_images,
 )
 
@@ -93,3 +98,34 @@ def test_rendered_views_are_centred(rendered_views, small_render):
         centroid, size_px = mask_centroid_and_size(mask)
         assert torch.linalg.norm(centroid - K[:2, 2]) < 1.0
         assert size_px == pytest.approx(target, rel=0.05)
+
+
+def test_centred_pose_to_transform_recovers_the_real_cameras():
+    """Cameras at random poses that see a point ``c``: with each one's centering rotation (its
+    ray to ``c`` onto the optical axis), ``p`` between the virtual cameras and zooms in
+    proportion to the distances, the real ``T_a_b`` comes back (float64)."""
+    generator = torch.Generator().manual_seed(0)
+    count = 16
+    centre = torch.tensor([0.1, -0.05, 0.3], dtype=torch.float64)
+    rotations = random_rotation(2 * count, generator).double()
+    # camera centres 0.3-0.9 m from c, each looking at it within 30 deg of its optical axis
+    distances = 0.3 + 0.6 * torch.rand(2 * count, generator=generator, dtype=torch.float64)
+    tilt = random_rotation(2 * count, generator).double()
+    offsets = torch.nn.functional.normalize(
+        torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64) + 0.5 * tilt[:, :, 0], dim=-1
+    )
+    rays_cam = offsets  # the direction of c in each camera's frame
+    positions = centre - (rotations @ rays_cam[..., None])[..., 0] * distances[:, None]
+    T_world_cam = rotation_translation_to_transform(rotations, positions)
+    R_virtual_cam = rays_to_centering_rotation(rays_cam)
+    T_world_virtual = centred_camera_pose(T_world_cam, R_virtual_cam)
+    a, b = slice(0, count), slice(count, 2 * count)
+    T_va_vb = transform_invert(T_world_virtual[a]) @ T_world_virtual[b]
+    pose = transform_to_pose7(T_va_vb)
+    pose[:, :3] = 0  # centred: rotation only
+    zoom = distances / 0.5  # a farther object needs a larger zoom
+    T_a_b = centred_pose_to_transform(
+        pose, R_virtual_cam[a], R_virtual_cam[b], zoom[a], zoom[b], distances[a]
+    )
+    expected = transform_invert(T_world_cam[a]) @ T_world_cam[b]
+    torch.testing.assert_close(T_a_b, expected, atol=1e-5, rtol=0)
