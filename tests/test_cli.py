@@ -286,3 +286,45 @@ def test_a_tools_defaults_are_its_functions(tool, module, function, monkeypatch,
     for name, parameter in signature.parameters.items():
         if parameter.default is not inspect.Parameter.empty and name in bound:
             assert bound[name] == parameter.default, name
+
+
+@pytest.mark.slow
+def test_a_run_killed_and_resumed_ends_as_an_uninterrupted_one(tmp_path):
+    """Killed (``os._exit``, as ``kill -9``) after its step-4 checkpoint, a fit resumed from
+    ``last.ckpt`` ends with the same weights and val metric as one that ran through."""
+    import subprocess
+    import sys
+
+    steps = ["--trainer.max_steps=8", "--trainer.val_check_interval=4"]
+
+    def command(where: Path, *extra: str) -> list[str]:
+        base = [sys.executable, "-m", "wbvs_lightning", "fit", "-c", MAIN, "-c", TINY]
+        return [*base, *run_args(where), *steps, *extra]
+
+    through = tmp_path / "through"
+    subprocess.run(command(through), check=True, cwd=ROOT, capture_output=True)
+    killed = tmp_path / "killed"
+    dying = command(
+        killed, "--trainer.callbacks+=tests.crash.DieAtStep", "--trainer.callbacks.step=5"
+    )
+    assert subprocess.run(dying, cwd=ROOT, capture_output=True).returncode == 137
+    last = next(killed.glob("runs/*/version_0/checkpoints/last.ckpt"))
+    assert torch.load(last, weights_only=True)["global_step"] == 4
+    subprocess.run(
+        command(killed, f"--ckpt_path={last}"), check=True, cwd=ROOT, capture_output=True
+    )
+
+    def final(root: Path, version: str) -> tuple[dict, float]:
+        run = next(root.glob(f"runs/*/{version}"))
+        state = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+        rows = (run / "metrics.csv").read_text().splitlines()
+        header = rows[0].split(",")
+        column = header.index("val/rot_err_median")
+        values = [r.split(",")[column] for r in rows[1:] if r.split(",")[column]]
+        return state["state_dict"], float(values[-1])
+
+    weights, metric = final(through, "version_0")
+    resumed_weights, resumed_metric = final(killed, "version_1")
+    assert resumed_metric == pytest.approx(metric, abs=1e-4)
+    for key, value in weights.items():
+        torch.testing.assert_close(resumed_weights[key], value, atol=1e-5, rtol=1e-4)
