@@ -125,7 +125,7 @@ def report_training(argv: list[str]) -> None:
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
     parser.add_argument("--out", type=Path, default=Path("results/training"))
     args = parser.parse_args(argv)
-    from .reports import training_summary, write_summary
+    from .reports.training import training_summary, write_summary
 
     write_summary(training_summary(args.runs_dir, args.names), args.out)
     print((args.out / "summary.md").read_text())
@@ -281,7 +281,7 @@ def report_servo(argv: list[str]) -> None:
     parser.add_argument("runs", nargs="+", type=Path, help="servo run folders")
     parser.add_argument("--out", type=Path, default=Path("results/servo"))
     args = parser.parse_args(argv)
-    from .servo.report import compare_runs
+    from .reports.servo import compare_runs
 
     print(compare_runs(args.runs, args.out))
 
@@ -343,7 +343,7 @@ def report_sweep(argv: list[str]) -> None:
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders (with index.csv)")
     parser.add_argument("--out", type=Path, default=Path("results/ablations"))
     args = parser.parse_args(argv)
-    from .analysis import copy_sweep_index, markdown_table, sweep_table
+    from .reports import copy_sweep_index, markdown_table, sweep_table
 
     for folder in args.sweeps:
         copied = copy_sweep_index(folder, args.out)

@@ -228,7 +228,7 @@ def write_point_state(run_dir: Path, state: dict) -> None:
 def final_metrics(run_dir: Path) -> dict[str, float]:
     """The last validation of a run, its best median and the last training feature spread
     (which shows a collapse), from its ``metrics.csv``."""
-    from .reports import validation_rows
+    from .reports.training import validation_rows
 
     path = run_dir / "metrics.csv"
     if not path.is_file():

@@ -151,7 +151,7 @@ def test_controller_checks():
 
 
 def test_servo_run_resumes_and_reports(tmp_path, episodes):
-    from wbvs_lightning.servo.report import compare_runs, read_results
+    from wbvs_lightning.reports.servo import compare_runs, read_results
     from wbvs_lightning.servo.run import run_benchmark
 
     path = tmp_path / "episodes.json"
@@ -303,7 +303,7 @@ def test_episode_files_with_duplicate_ids_or_unknown_scene_keys_are_refused(epis
 
 
 def test_servo_folder_refuses_another_identity_and_resumes_a_truncated_csv(tmp_path, episodes):
-    from wbvs_lightning.servo.report import read_results
+    from wbvs_lightning.reports.servo import read_results
     from wbvs_lightning.servo.run import ServoRunError, run_benchmark
 
     path = tmp_path / "episodes.json"

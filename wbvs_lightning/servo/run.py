@@ -10,12 +10,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from ..reports.servo import append_result, read_results, save_strip, write_reports
 from ..sim.assets import AssetError, available_objects, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene
 from .controllers import DEFAULT_FINE, HybridController, LearnedController, make_controller
 from .episodes import EpisodeError, check_joints, load_episodes, resolve_episodes_path
 from .loop import LoopConfig, run_episode
-from .report import append_result, read_results, save_strip, write_reports
 
 IDENTITY_FILE = "identity.json"
 

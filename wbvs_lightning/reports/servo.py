@@ -1,5 +1,7 @@
-"""Writing a servo benchmark run: per-episode CSV, summary JSON, markdown tables (per object,
-per initial rotation band), PCS-vs-tolerance plot and labelled trajectory strips."""
+"""Servo results: a benchmark run's files (per-episode CSV, summary JSON, markdown tables per
+object and initial rotation band, PCS-vs-tolerance plot, labelled trajectory strips), the
+comparison of runs (``report-servo``), and the notebook's Table I / II and PCS curves read from
+``results/servo/<run>/episodes.csv``."""
 
 import csv
 import json
@@ -8,10 +10,11 @@ from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
-from .. import tables
-from .loop import EpisodeResult
-from .metrics import pcs, strict_success
+from ..servo.loop import EpisodeResult
+from ..servo.metrics import pcs, strict_success
+from . import tables
 
 CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
 NUMERIC = {
@@ -272,3 +275,56 @@ def compare_runs(run_dirs: list[Path], out: Path) -> str:
         out / "pcs.png", {name: np.array([r["add"] for r in rows]) for name, rows in runs.items()}
     )
     return table
+
+
+def servo_episodes(results: Path, run: str) -> list[dict]:
+    """The episode rows of ``results/servo/<run>/episodes.csv``."""
+    path = results / "servo" / run / "episodes.csv"
+    rows = read_results(path)
+    if not rows:
+        raise FileNotFoundError(
+            f"{path} not found or empty: run python -m wbvs_lightning servo --out {path.parent}"
+        )
+    return rows
+
+
+def servo_table(results: Path, runs: dict[str, str]) -> pd.DataFrame:
+    """Table I: per object (and overall) PCS_0.01, PCS_0.03, strict success and mean ADD (cm)
+    of each labelled servo run (``{"IBVS": "ibvs_ycb6", ...}``), from
+    ``summarise``."""
+    columns = {}
+    for label, run in runs.items():
+        summary = summarise(servo_episodes(results, run))
+        blocks = {**summary["per_object"], "overall": summary["overall"]}
+        for name, key, scale in (
+            ("PCS_0.01", "pcs_0.01", 1),
+            ("PCS_0.03", "pcs_0.03", 1),
+            ("strict", "strict_success", 1),
+            ("ADD (cm)", "add_mean", 100),
+        ):
+            columns[f"{label} {name}"] = {o: round(b[key] * scale, 2) for o, b in blocks.items()}
+    table = pd.DataFrame(columns)
+    table.index.name = "object"
+    return table
+
+
+def centering_table(results: Path, centred: str, uncentred: str) -> pd.DataFrame:
+    """Table II: mean ADD (cm) per object without and with object centering, and the
+    reduction (share of the uncentred ADD removed by centering, %)."""
+    table = pd.DataFrame(
+        {
+            "ADD w/o centering (cm)": servo_table(results, {"w/o": uncentred})["w/o ADD (cm)"],
+            "ADD with centering (cm)": servo_table(results, {"with": centred})["with ADD (cm)"],
+        }
+    )
+    without, with_ = table.iloc[:, 0], table.iloc[:, 1]
+    table["reduction (%)"] = ((without - with_) / without * 100).round(1)
+    return table
+
+
+def pcs_curves(results: Path, runs: dict[str, str]) -> dict[str, np.ndarray]:
+    """PCS at each ADD tolerance of ``TOLERANCES`` (0-10 cm), per labelled run."""
+    return {
+        label: pcs(np.array([row["add"] for row in servo_episodes(results, run)]), TOLERANCES)
+        for label, run in runs.items()
+    }

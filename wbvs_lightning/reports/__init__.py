@@ -1,0 +1,40 @@
+"""Reports grouped by what they report, read from run folders and ``results/`` alone:
+
+* ``training``: finished fits (``report-training`` -> ``results/training``);
+* ``servo``: a servo run's files (``episodes.csv``, ``summary.json``, ``table.md``, ``pcs.png``,
+  strips), the comparison of runs (``report-servo``) and the notebook's Table I / II and PCS
+  curves;
+* ``sweeps``: sweep indexes for ``results/ablations`` (``report-sweep``) and their tables;
+* ``tables``: the one markdown table writer.
+
+``notebooks/01-results.ipynb`` uses this package through the names below.
+"""
+
+import os
+from pathlib import Path
+
+from .servo import TOLERANCES, centering_table, pcs_curves, servo_table
+from .sweeps import copy_sweep_index, sweep_table
+from .tables import markdown_table
+from .training import training_summary, write_summary
+
+RESULTS_ENV = "WBVS_RESULTS"
+
+
+def results_dir() -> Path:
+    """``$WBVS_RESULTS`` if set, else ``results/`` of this repository."""
+    return Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[2] / "results")
+
+
+__all__ = [
+    "TOLERANCES",
+    "centering_table",
+    "copy_sweep_index",
+    "markdown_table",
+    "pcs_curves",
+    "results_dir",
+    "servo_table",
+    "sweep_table",
+    "training_summary",
+    "write_summary",
+]

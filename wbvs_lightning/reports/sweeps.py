@@ -1,0 +1,45 @@
+"""Sweep results for ``results/ablations``: a sweep's index copied without machine-local paths,
+and its seed-mean table."""
+
+from pathlib import Path
+
+import pandas as pd
+
+from ..sweep import INDEX_COLUMNS, SEED_KEY
+
+
+def copy_sweep_index(sweep_folder: Path, out: Path) -> Path:
+    """Copy a sweep's ``index.csv`` to ``out/<sweep>.csv`` without its machine-local run paths."""
+    source = sweep_folder / "index.csv"
+    if not source.is_file():
+        raise FileNotFoundError(f"{source} not found: run python -m wbvs_lightning sweep first")
+    index = pd.read_csv(source).drop(columns=["run_dir"], errors="ignore")
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / f"{sweep_folder.name}.csv"
+    index.to_csv(target, index=False)
+    return target
+
+
+def sweep_table(index_csv: Path) -> pd.DataFrame:
+    """One row per value of what the sweep varies, seeds pooled: seeds finished, mean and std
+    over seeds of the final val median rotation error, its identity baseline and the final
+    training feature spread."""
+    index = pd.read_csv(index_csv)
+    grid = [c for c in index.columns if c not in INDEX_COLUMNS and c != SEED_KEY]
+    keys = [c for c in grid if index[c].nunique() > 1] or grid[:1]  # what the sweep varies
+    if not keys:  # a sweep over seeds alone
+        index = index.assign(run="all")
+        keys = ["run"]
+    points = index.groupby(keys, sort=False).size()
+    finished = index[index["status"] == "finished"].groupby(keys, sort=False)
+    table = pd.DataFrame(index=points.index)
+    table["seeds"] = finished.size().reindex(points.index).fillna(0).astype(int)
+    table["not finished"] = points - table["seeds"]
+    if "step" in index:
+        table["steps"] = finished["step"].max()
+    for metric in ("rot_err_median", "identity_err_median", "feature_std"):
+        if metric in index:
+            table[f"{metric} mean"] = finished[metric].mean()
+    if "rot_err_median" in index:
+        table["rot_err_median std"] = finished["rot_err_median"].std()
+    return table.round({c: 1 for c in table.columns if c.startswith(("rot_err", "identity"))})
