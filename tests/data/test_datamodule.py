@@ -147,8 +147,8 @@ def test_precomputed_views_give_the_same_pairs(tmp_path, centering):
             assert torch.allclose(a[key].float(), b[key].float(), atol=tolerance), key
     prepared = precomputed.prepared_views()[0]
     assert prepared["image"].dtype == torch.uint8 and prepared["mask"].dtype == torch.bool
-    # a worker gets the dataset without its prepared views and makes them itself
-    assert pickle.loads(pickle.dumps(precomputed))._prepared is None
+    # a worker gets the prepared views with the dataset, not making them again
+    assert pickle.loads(pickle.dumps(precomputed))._prepared is not None
 
 
 def test_precomputed_views_refuse_online_mode_and_too_little_memory(tmp_path, monkeypatch):
@@ -158,6 +158,23 @@ def test_precomputed_views_refuse_online_mode_and_too_little_memory(tmp_path, mo
     monkeypatch.setattr(sources_module, "available_memory_bytes", lambda: 1000)
     with pytest.raises(MemoryError, match="data.precompute_views=false"):
         dataset[0]
+
+
+def test_workers_share_the_views_prepared_once_in_the_main_process(tmp_path, monkeypatch):
+    arguments = dict(mode="bank", precompute_views=True, train_pairs=8, batch_size=2)
+    single = datamodule(tmp_path, **arguments).train_dataloader()
+    expected = torch.cat([batch["image_src"] for batch in single])
+    calls = []
+    prepare = sources_module.ViewBank.prepare
+
+    def counted(self, pair):
+        calls.append(pair)
+        return prepare(self, pair)
+
+    monkeypatch.setattr(sources_module.ViewBank, "prepare", counted)
+    loader = datamodule(tmp_path, num_workers=2, **arguments).train_dataloader()
+    assert len(calls) == 1  # here, before any worker starts; the workers receive the result
+    assert torch.equal(torch.cat([batch["image_src"] for batch in loader]), expected)
 
 
 def test_two_workers_yield_distinct_samples(tmp_path):

@@ -30,8 +30,9 @@ class PairDataset(Dataset):
     in any process, gives the same pair. Indices past ``len`` are valid (fresh pairs), which is
     how ``EpochSampler`` gives each training epoch new pairs.
 
-    With ``precompute_views`` (bank sources only) each process prepares every bank view once
-    (``ViewBank.prepare``) and a pair is two look-ups; the pairs are the same either way.
+    With ``precompute_views`` (bank and folder sources) every view is prepared once
+    (``ViewBank.prepare``), in the main process when there are workers, which receive the
+    prepared tensors in shared memory; a pair is then two look-ups, and the same pair either way.
 
     ``object_weights`` (``(objects,)``, summing to 1; ``None``: uniform) are the odds of each
     object; ``HardObjectSampling`` sets them during training, and a pair is then a function of
@@ -62,9 +63,6 @@ class PairDataset(Dataset):
     def __iter__(self):
         """The split's ``len`` pairs (``__getitem__`` alone would iterate forever)."""
         return (self[index] for index in range(self.length))
-
-    def __getstate__(self) -> dict:
-        return {**self.__dict__, "_prepared": None}  # each worker prepares its own
 
     def prepared_views(self) -> list[dict[str, torch.Tensor]]:
         """The bank's prepared views for the current centering and masking, made once."""
@@ -157,7 +155,8 @@ class PairDataModule(L.LightningDataModule):
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process
             and keep them in memory (uint8, ``4 * image_size**2`` bytes a view; refused beyond
             half the available memory), so that a pair costs two look-ups instead of two warps
-            (its images at most 0.5/255 from the warped ones).
+            (its images at most 0.5/255 from the warped ones). With workers they are made once,
+            in the main process, and shared with the workers, not copied into each.
     """
 
     def __init__(
@@ -286,6 +285,10 @@ class PairDataModule(L.LightningDataModule):
             seed=dataset.seed,
         )
         workers = self.num_workers
+        if workers and dataset.precompute_views:
+            # made once here: spawned workers get them in shared memory (torch's pickling of
+            # tensors for DataLoader workers), not a copy each, at every epoch
+            dataset.prepared_views()
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
