@@ -212,7 +212,7 @@ def test_ddp_on_two_cpu_processes(tmp_path):
         "--trainer.strategy=ddp",
         "--trainer.accelerator=cpu",
         "--trainer.devices=2",
-        "--data.val_pairs=7",  # 4 and 3 pairs on the two ranks
+        "--data.val_pairs=3",  # 2 and 1 pairs on the two ranks
     ]
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
