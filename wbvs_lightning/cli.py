@@ -41,6 +41,13 @@ def default_of(function, parameter: str):
     return inspect.signature(function).parameters[parameter].default
 
 
+def add_defaults(parser: argparse.ArgumentParser, function, names: tuple[str, ...], kind) -> None:
+    """``--<name>`` options (``-`` for ``_``) of type ``kind`` defaulting to ``function``'s."""
+    for name in names:
+        flag = f"--{name.replace('_', '-')}"
+        parser.add_argument(flag, type=kind, default=default_of(function, name))
+
+
 def preview(argv: list[str]) -> None:
     from .data.preview import save_contact_sheet
 
@@ -48,9 +55,7 @@ def preview(argv: list[str]) -> None:
     parser.add_argument("--out", type=Path, default=Path("results/data_preview.png"))
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--asset-root", default=None)
-    for name in ("image_size", "pairs_per_object", "seed"):
-        flag = f"--{name.replace('_', '-')}"
-        parser.add_argument(flag, type=int, default=default_of(save_contact_sheet, name))
+    add_defaults(parser, save_contact_sheet, ("image_size", "pairs_per_object", "seed"), int)
     args = parser.parse_args(argv)
     out = save_contact_sheet(
         args.out, args.objects, args.asset_root, args.image_size, args.pairs_per_object, args.seed
@@ -154,9 +159,7 @@ def servo(argv: list[str]) -> None:
         "--image-size", type=int, default=None, help="wrist camera px (default: the episodes')"
     )
     parser.add_argument("--fine", choices=list(FINE_STAGES), default=DEFAULT_FINE)
-    for name in ("handover_deg", "handover_m"):
-        flag = f"--{name.replace('_', '-')}"
-        parser.add_argument(flag, type=float, default=default_of(run_benchmark, name))
+    add_defaults(parser, run_benchmark, ("handover_deg", "handover_m"), float)
     parser.add_argument("--max-steps", type=int, default=loop.max_steps)
     parser.add_argument("--coarse-gain", type=float, default=loop.coarse_gain)
     parser.add_argument("--fine-gain", type=float, default=loop.fine_gain)
@@ -206,7 +209,7 @@ def make_episodes(argv: list[str]) -> None:
     parser.add_argument("--out", type=Path, required=True, help="the episodes JSON to write")
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
     parser.add_argument("--per-object", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=default_of(generate_episodes, "seed"))
+    add_defaults(parser, generate_episodes, ("seed",), int)
     parser.add_argument(
         "--baseline-deg",
         type=float,
@@ -252,10 +255,7 @@ def export_views(argv: list[str]) -> None:
     parser = tool_parser("export-views")
     parser.add_argument("--out", type=Path, required=True, help="one folder per object goes here")
     parser.add_argument("--objects", nargs="+", default=DEFAULT_OBJECTS)
-    for name, kind in [("views_per_object", int), ("image_size", int), ("seed", int)]:
-        parser.add_argument(
-            f"--{name.replace('_', '-')}", type=kind, default=default_of(export, name)
-        )
+    add_defaults(parser, export, ("views_per_object", "image_size", "seed"), int)
     parser.add_argument("--asset-root", default=None)
     parser.add_argument(
         "--cache-dir", default=default_of(export, "cache_dir"), help="where the bank is rendered"

@@ -21,21 +21,20 @@ from .sim.scene import RenderConfig
 Array = np.ndarray | Tensor
 
 
-def _batched_images(images: Array) -> tuple[np.ndarray, bool]:
+def _batched_images(images: Array) -> np.ndarray:
     """``(B, H, W, 3)`` uint8 from ``(H, W, 3)``, ``(B, H, W, 3)`` or torch ``(B, 3, H, W)`` /
-    ``(3, H, W)`` images (uint8, or float in [0, 1]); and whether a batch was passed."""
+    ``(3, H, W)`` images (uint8, or float in [0, 1])."""
     if isinstance(images, Tensor):
         images = images.detach().cpu()
         if images.shape[-1] != 3 and images.ndim >= 3 and images.shape[-3] == 3:
             images = images.movedim(-3, -1)
         images = images.numpy()
     images = np.asarray(images)
-    batched = images.ndim == 4
     if images.ndim not in (3, 4) or images.shape[-1] != 3:
         raise ValueError(f"images of shape {images.shape}: need (H, W, 3) or (B, H, W, 3) RGB")
     if images.dtype != np.uint8:
         images = np.clip(np.rint(images.astype(np.float64) * 255), 0, 255).astype(np.uint8)
-    return (images if batched else images[None]), batched
+    return images if images.ndim == 4 else images[None]
 
 
 def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
@@ -91,7 +90,7 @@ class PoseEstimator:
         ``(B, 3, 3)`` of the images; ``None``: the training camera's (vertical) field of view at
         the images' size. Images of a longer focal length (in pixels) than the training renders
         are first area-averaged to it, as a render at that resolution would be."""
-        rgb, _ = _batched_images(images)
+        rgb = _batched_images(images)
         mask = _batched_masks(masks, rgb)
         if K is None:
             height, width = rgb.shape[1:3]

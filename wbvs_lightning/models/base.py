@@ -110,8 +110,11 @@ class RelativePoseModule(L.LightningModule):
     def predict_pose(self, batch: dict[str, Tensor]) -> Tensor:
         raise NotImplementedError
 
-    def _evaluate(self, batch: dict[str, Tensor], prefix: str) -> None:
-        estimate = self.predict_pose(batch)
+    def _evaluate(
+        self, batch: dict[str, Tensor], prefix: str, estimate: Tensor | None = None
+    ) -> None:
+        """Store the rotation errors of ``estimate`` (default ``predict_pose(batch)``)."""
+        estimate = self.predict_pose(batch) if estimate is None else estimate
         error = torch.rad2deg(quaternion_angle(estimate[:, 3:], batch["pose"][:, 3:]))
         store = self._errors.setdefault(prefix, [])
         columns = [error, torch.rad2deg(batch["angle"]), batch["object_index"].to(error)]

@@ -149,14 +149,14 @@ class EquivariantModule(RelativePoseModule):
         return loss
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
-        """The pose metrics, and per object the equivariance error of the batch's own pairs
-        against the feature change ``h`` has to explain (``||f_tar - f_src||^2``): an object
-        whose features hardly change with the view has the latter small and the former no
-        smaller."""
-        super().validation_step(batch, batch_idx)
+        """The pose metrics (from features embedded once), and per object the equivariance
+        error of the batch's own pairs against the feature change ``h`` has to explain
+        (``||f_tar - f_src||^2``): an object whose features hardly change with the view has the
+        latter small and the former no smaller."""
         with torch.no_grad():
             f_src, f_tar = self.features(batch["image_src"]), self.features(batch["image_tar"])
             moved = self.transformer(f_src, batch["pose"])
+        self._evaluate(batch, "val", self.pose_from_features(f_src, f_tar))
         objects = batch["object_index"]
         self.log_per_object("val/equi", (f_tar - moved).pow(2).sum(-1), objects)
         self.log_per_object("val/feature_change", (f_tar - f_src).pow(2).sum(-1), objects)

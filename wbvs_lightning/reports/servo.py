@@ -158,8 +158,6 @@ TABLE_COLUMNS = [
 
 def markdown_table(blocks: dict[str, dict], first: str) -> str:
     """One row per block (a summary ``_block``) with the columns of ``TABLE_COLUMNS``."""
-    import pandas as pd
-
     frame = pd.DataFrame(
         [
             {first: name}
@@ -251,8 +249,6 @@ def compare_runs(run_dirs: list[Path], out: Path) -> str:
     """Table I: one row per run (its overall figures), then PCS_0.03 per object (rows) and run
     (columns), and a PCS-vs-tolerance plot of all runs; written to ``out/summary.md`` and
     ``out/pcs.png``."""
-    import pandas as pd
-
     runs = {d.name: read_results(d / "episodes.csv") for d in run_dirs}
     runs = {name: rows for name, rows in runs.items() if rows}
     if not runs:
