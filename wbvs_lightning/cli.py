@@ -170,6 +170,13 @@ def servo(argv: list[str]) -> None:
         default=list(loop.backoff),
         help="fractions of an unreachable move tried, largest first",
     )
+    parser.add_argument(
+        "--min-progress",
+        type=lambda text: None if text.lower() == "none" else float(text),
+        default=loop.min_progress,
+        help="where no back-off is reachable, move to the nearest reachable pose if it closes "
+        "this share of the distance to the command ('none': end the episode ik_failed)",
+    )
     parser.add_argument("--objects", nargs="+", default=None, help="only these objects' episodes")
     parser.add_argument("--asset-root", default=None)
     args = parser.parse_args(argv)
@@ -182,6 +189,7 @@ def servo(argv: list[str]) -> None:
         coarse_gain=args.coarse_gain,
         fine_gain=args.fine_gain,
         backoff=tuple(args.backoff),
+        min_progress=args.min_progress,
     )
     summary = run_benchmark(
         args.controller,

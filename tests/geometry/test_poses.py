@@ -88,6 +88,28 @@ def test_interpolation_follows_the_screw_motion():
     assert float(half[:3, 3].norm()) > 0.1  # an arc, not the straight line's start
 
 
+def test_geodesic_interpolation_slerps_the_rotation_and_follows_the_straight_line():
+    from wbvs_lightning.geometry import geodesic_angle, transform_interpolate_geodesic
+
+    a, b = random_transforms(50, 7).double(), random_transforms(50, 8).double()
+    ends = [
+        transform_interpolate_geodesic(a, b, torch.full((50,), f, dtype=torch.float64))
+        for f in (0, 1)
+    ]
+    assert torch.allclose(ends[0], a, atol=1e-6) and torch.allclose(ends[1], b, atol=1e-6)
+    fraction = torch.rand(50, generator=torch.Generator().manual_seed(9), dtype=torch.float64)
+    between = transform_interpolate_geodesic(a, b, fraction)
+    angle = geodesic_angle(a[:, :3, :3], b[:, :3, :3])
+    assert torch.allclose(
+        geodesic_angle(a[:, :3, :3], between[:, :3, :3]), fraction * angle, atol=1e-6
+    )
+    assert torch.allclose(
+        geodesic_angle(between[:, :3, :3], b[:, :3, :3]), (1 - fraction) * angle, atol=1e-6
+    )
+    line = a[:, :3, 3] + fraction[:, None] * (b[:, :3, 3] - a[:, :3, 3])
+    assert torch.allclose(between[:, :3, 3], line, atol=1e-12)
+
+
 def test_kabsch_recovers_a_known_transform():
     from wbvs_lightning.geometry import points_to_rigid_transform
 

@@ -265,7 +265,7 @@ def test_backoff_takes_a_partial_step_where_the_full_one_is_unreachable(kinemati
     goal = start.copy()
     goal[:3, 3] += 1.2 * start[:3, 2]
     assert not kinematics.solve_camera(torch.from_numpy(goal)[None].float()).success.item()
-    q_reached, fraction = reach(kinematics, start, goal, q, (1.0, 0.5, 0.25, 0.125))
+    q_reached, fraction = reach(kinematics, start, goal, q, (1.0, 0.5, 0.25, 0.125), None)
     assert fraction < 1
     reached = kinematics.camera_pose(torch.from_numpy(q_reached)[None])[0].double().numpy()
     advance = (reached[:3, 3] - start[:3, 3]) @ start[:3, 2]
@@ -283,8 +283,76 @@ def test_backoff_takes_a_partial_step_where_the_full_one_is_unreachable(kinemati
         LoopConfig(max_steps=2),
     )
     assert result.steps >= 1 and result.backoffs >= 1 and result.status != "ik_failed"
-    hopeless = reach(kinematics, start, goal, q, (1.0,))
+    hopeless = reach(kinematics, start, goal, q, (1.0,), None)
     assert hopeless is None
+
+
+class SlabWorkspace:
+    """A stand-in for the arm whose "joints" are the camera pose itself (16 numbers), reachable
+    where the camera lies inside the unit ball and within 0.1 of the plane y = 0; local IK
+    stops at the nearest reachable position."""
+
+    retries = 4
+
+    @staticmethod
+    def reachable(pose: np.ndarray) -> bool:
+        return bool(np.linalg.norm(pose[:3, 3]) < 1 and abs(pose[1, 3]) < 0.1)
+
+    def solve_camera_local(self, T_base_cam, q_seed):
+        pose = np.array(T_base_cam, dtype=np.float64)
+        reached = self.reachable(pose)
+        pose[1, 3] = np.clip(pose[1, 3], -0.0999, 0.0999)
+        pose[:3, 3] *= min(1.0, 0.9999 / np.linalg.norm(pose[:3, 3]))
+        return pose.reshape(-1), reached
+
+    def solve_camera_restarting(self, T_base_cam, q_seed, retries=None):
+        poses = np.asarray(T_base_cam, dtype=np.float64)
+        return poses.reshape(len(poses), -1), np.array([self.reachable(p) for p in poses])
+
+    def camera_pose_of(self, q):
+        return np.asarray(q, dtype=np.float64).reshape(4, 4)
+
+
+def pose_at(x: float, y: float = 0.0, turn_deg: float = 0.0) -> np.ndarray:
+    from wbvs_lightning.geometry import axis_angle_to_matrix
+
+    pose = np.eye(4)
+    pose[:3, :3] = axis_angle_to_matrix(torch.tensor([0, 0, math.radians(turn_deg)])).numpy()
+    pose[:3, 3] = [x, y, 0.0]
+    return pose
+
+
+def test_backoff_follows_the_geodesic_where_the_screw_motion_swings_out_of_reach():
+    arm, ladder = SlabWorkspace(), (1.0, 0.5, 0.25)
+    start, goal = pose_at(0.0), pose_at(1.5, turn_deg=170)  # the goal is out of the ball
+    found = reach(arm, start, goal, start.reshape(-1), ladder, None)
+    assert found is not None
+    q, fraction = found
+    # the screw motion's half-way point arcs off the line, out of the slab; the geodesic's does not
+    from wbvs_lightning.geometry import transform_interpolate
+
+    half = torch.tensor(0.5, dtype=torch.float64)
+    arc = transform_interpolate(*(torch.from_numpy(p) for p in (start, goal)), half).numpy()
+    assert abs(arc[1, 3]) > 0.5
+    assert fraction == 0.5
+    assert np.allclose(q.reshape(4, 4)[:3, 3], [0.75, 0, 0], atol=1e-9)
+    # a goal reached straight away needs no back-off
+    q, fraction = reach(arm, start, pose_at(0.5, turn_deg=30), start.reshape(-1), ladder, None)
+    assert fraction == 1.0 and np.allclose(q.reshape(4, 4), pose_at(0.5, turn_deg=30))
+
+
+def test_a_move_with_no_reachable_fraction_goes_to_the_nearest_reachable_pose():
+    arm, start = SlabWorkspace(), pose_at(0.5)
+    goal = pose_at(2.5)  # 2 m ahead: every fraction of (1.0,) is out of the ball
+    assert reach(arm, start, goal, start.reshape(-1), (1.0,), None) is None
+    q, progress = reach(arm, start, goal, start.reshape(-1), (1.0,), 0.2)
+    assert np.allclose(q.reshape(4, 4)[:3, 3], [0.9999, 0, 0], atol=1e-9)
+    assert progress == pytest.approx(1 - 1.5001 / 2.0, abs=1e-6)
+    # from the boundary, outwards: the nearest reachable pose closes too little
+    edge = pose_at(0.99)
+    assert reach(arm, edge, pose_at(2.0), edge.reshape(-1), (1.0,), 0.2) is None
+    with pytest.raises(ValueError, match="min_progress"):
+        LoopConfig(min_progress=1.5)
 
 
 def test_episode_files_with_duplicate_ids_or_unknown_scene_keys_are_refused(episodes, tmp_path):

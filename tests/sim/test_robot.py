@@ -140,3 +140,19 @@ def test_leaving_the_arm_out_changes_no_pixel_of_the_shipped_episodes(assets):
         if type(component).__name__ == "RenderBodyComponent"
     ]
     assert hidden and not any(hidden)
+
+
+def test_batched_kinematics_match_the_single_ones_and_restarts_reach_far_poses(kinematics):
+    q = random_joints(kinematics, 6, 7).double().numpy()
+    hands, jacobians = kinematics.hand_pose_and_jacobian(q)
+    for one, hand, jacobian in zip(q, hands, jacobians, strict=True):
+        single_hand, single_jacobian = kinematics.hand_pose_and_jacobian(one)
+        assert np.abs(single_hand - hand).max() < 1e-12
+        assert np.abs(single_jacobian - jacobian).max() < 1e-12
+    targets = kinematics.camera_pose_of(q)
+    solutions, reached = kinematics.solve_camera_restarting(targets, np.array(HOME_Q))
+    assert reached.all()
+    assert np.abs(kinematics.camera_pose_of(solutions) - targets).max() < 2e-3
+    assert kinematics.within_limits(torch.from_numpy(solutions)).all()
+    local, local_reached = kinematics.solve_camera_local(targets, np.array(HOME_Q))
+    assert local.shape == (6, 7) and local_reached.shape == (6,)

@@ -7,7 +7,12 @@
 import torch
 from torch import Tensor
 
-from .rotations import matrix_to_quaternion, quaternion_to_matrix
+from .rotations import (
+    axis_angle_to_matrix,
+    matrix_to_axis_angle,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+)
 
 
 def rotation_translation_to_transform(rotation: Tensor, translation: Tensor) -> Tensor:
@@ -105,6 +110,22 @@ def transform_interpolate(transform_a: Tensor, transform_b: Tensor, fraction: Te
     1 gives ``b``; a rotation about a point is followed as an arc around that point)."""
     twist = transform_to_twist(poses_to_relative(transform_a, transform_b))
     return transform_a @ twist_to_transform(twist * fraction[..., None])
+
+
+def transform_interpolate_geodesic(
+    transform_a: Tensor, transform_b: Tensor, fraction: Tensor
+) -> Tensor:
+    """Poses ``(..., 4, 4)`` a ``fraction`` ``(...)`` of the way from ``T_world_a`` to
+    ``T_world_b`` along the geodesic of SE(3) with the product metric of SO(3) and R^3: the
+    rotation ``R_a exp(fraction log(R_a^T R_b))`` and the position on the straight line between
+    the two (0 gives ``a``, 1 gives ``b``). Unlike the screw motion it never swings wide of
+    both ends."""
+    relative = transform_a[..., :3, :3].transpose(-1, -2) @ transform_b[..., :3, :3]
+    turn = axis_angle_to_matrix(matrix_to_axis_angle(relative) * fraction[..., None])
+    rotation = transform_a[..., :3, :3] @ turn
+    f = fraction[..., None]
+    translation = (1 - f) * transform_a[..., :3, 3] + f * transform_b[..., :3, 3]
+    return rotation_translation_to_transform(rotation, translation)
 
 
 def points_to_rigid_transform(points_a: Tensor, points_b: Tensor) -> Tensor:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..geometry import transform_interpolate, transform_points
+from ..geometry import transform_interpolate, transform_interpolate_geodesic, transform_points
 from ..sim.assets import ObjectAsset
 from ..sim.robot import PandaKinematics, PandaScene
 from ..sim.scene import View
@@ -20,14 +20,17 @@ from .metrics import add_metric, add_s_metric, pose_errors, strict_success
 class LoopConfig:
     """Loop settings. ``coarse_gain`` / ``fine_gain``: the fraction of each stage's estimated
     move taken per step. An unreachable step is retried at each fraction of ``backoff`` (along
-    the screw motion from the current camera pose to the command). A stage whose command is
-    ``final`` ends the episode once its estimated move is below ``stop_translation_m`` and
-    ``stop_rotation_deg``."""
+    the screw motion, then the geodesic, from the current camera pose to the command); where none
+    is, the arm moves to the reachable pose nearest the command if that closes at least
+    ``min_progress`` of the distance to it (``None``: the episode ends ``ik_failed``). A stage
+    whose command is ``final`` ends the episode once its estimated move is below
+    ``stop_translation_m`` and ``stop_rotation_deg``."""
 
     max_steps: int = 30
     coarse_gain: float = 1.0
     fine_gain: float = 1.0
     backoff: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
+    min_progress: float | None = 0.2
     stop_translation_m: float = 0.002
     stop_rotation_deg: float = 0.3
 
@@ -39,6 +42,8 @@ class LoopConfig:
                 raise ValueError(f"{key}={getattr(self, key)} must lie in (0, 1]")
         if not self.backoff or any(not 0 < f <= 1 for f in self.backoff):
             raise ValueError(f"backoff={self.backoff} must be fractions in (0, 1]")
+        if self.min_progress is not None and not 0 < self.min_progress <= 1:
+            raise ValueError(f"min_progress={self.min_progress} must lie in (0, 1], or be None")
         if self.stop_translation_m <= 0 or self.stop_rotation_deg <= 0:
             raise ValueError("stop_translation_m and stop_rotation_deg must be positive")
 
@@ -47,6 +52,8 @@ class LoopConfig:
 
     def scaled(self, current: View, command: Command) -> np.ndarray:
         """The pose ``gain`` of the way from the current camera to the command."""
+        if self.gain(command.stage) == 1:
+            return np.asarray(command.T_world_cam, np.float64)
         return transform_interpolate(
             torch.from_numpy(np.asarray(current.T_world_cam, np.float64)),
             torch.from_numpy(np.asarray(command.T_world_cam, np.float64)),
@@ -81,35 +88,71 @@ class EpisodeResult:
         return strict_success(self.translation_error_m, self.rotation_error_deg)
 
 
+ROTATION_WEIGHT_M = 0.1  # a radian of camera rotation weighs as 10 cm in pose distances
+ESCALATED_RETRIES = 8  # times the solver's usual random restarts, before giving a move up
+
+
+def pose_distance(T_world_a: np.ndarray, T_world_b: np.ndarray) -> float:
+    """Translation (m) plus ``ROTATION_WEIGHT_M`` times rotation (rad) between two poses."""
+    rotation, translation = pose_errors(
+        torch.from_numpy(np.asarray(T_world_a, np.float64))[None],
+        torch.from_numpy(np.asarray(T_world_b, np.float64))[None],
+    )
+    return float(translation[0]) + ROTATION_WEIGHT_M * float(rotation[0])
+
+
 def reach(
     kinematics: PandaKinematics,
     T_world_cam: np.ndarray,
     T_world_desired: np.ndarray,
     q: np.ndarray,
     backoff: tuple[float, ...],
+    min_progress: float | None,
 ) -> tuple[np.ndarray, float] | None:
     """Joint angles for the largest reachable fraction of ``backoff`` of the move from
-    ``T_world_cam`` to ``T_world_desired`` (along the screw motion), and that fraction; ``None``
-    if none is reachable. The full move is tried by local IK from ``q``; failing that, every
-    fraction at once by the restarting solver; failing that, the smaller fractions by local
-    IK."""
-    fractions = torch.tensor(sorted(backoff, reverse=True), dtype=torch.float64)
+    ``T_world_cam`` to ``T_world_desired``, and that fraction; ``None`` if none is reachable.
+    Each fraction is tried along the screw motion (an arc about the point the move turns
+    about), then along the SE(3) geodesic (slerp and a straight line), which stays between the
+    two poses where the arc swings out of reach. The full move is tried by local IK from ``q``;
+    failing that, every candidate at once from ``q`` and the kinematics' random restarts; then
+    the largest from ``ESCALATED_RETRIES`` times as many restarts. With ``min_progress``, a
+    move of which no fraction is reachable ends at the pose nearest the command that local IK
+    reaches from ``q``, if that closes at least ``min_progress`` of the ``pose_distance`` to
+    the command (the fraction returned is the share closed)."""
     start = torch.from_numpy(np.asarray(T_world_cam, dtype=np.float64))
     goal = torch.from_numpy(np.asarray(T_world_desired, dtype=np.float64))
-    poses = transform_interpolate(start.expand(len(fractions), 4, 4), goal, fractions)
-    solution, reached = kinematics.solve_camera_local(poses[0].numpy(), q)
+    paths = (transform_interpolate, transform_interpolate_geodesic)  # the same at fraction 1
+
+    def pose_at(fraction: float, path) -> np.ndarray:
+        if fraction == 1:
+            return goal.numpy()
+        return path(start, goal, torch.tensor(fraction, dtype=torch.float64)).numpy()
+
+    largest = max(backoff)
+    solution, reached = kinematics.solve_camera_local(pose_at(largest, paths[0]), q)
     if reached:
-        return solution, float(fractions[0])
-    solved = kinematics.solve_camera(poses.float(), torch.from_numpy(q).float())
-    reachable = torch.nonzero(solved.success).flatten()
-    if len(reachable):
-        index = int(reachable[0])  # the largest fraction the restarting solver reaches
-        return solved.q[index].double().numpy(), float(fractions[index])
-    for pose, fraction in zip(poses[1:].numpy(), fractions[1:].tolist(), strict=True):
-        solution, reached = kinematics.solve_camera_local(pose, q)
-        if reached:
-            return solution, fraction
-    return None
+        return solution, largest
+    candidates = [
+        (fraction, path)
+        for fraction in sorted(backoff, reverse=True)
+        for path in paths
+        if fraction < 1 or path is paths[0]
+    ]
+    fractions = [fraction for fraction, _ in candidates]
+    poses = np.stack([pose_at(fraction, path) for fraction, path in candidates])
+    solutions, reached = kinematics.solve_camera_restarting(poses, q)
+    if not reached.any():
+        retries = ESCALATED_RETRIES * kinematics.retries
+        solutions, reached = kinematics.solve_camera_restarting(poses[:1], q, retries)
+    if reached.any():
+        index = int(np.argmax(reached))  # the largest fraction reached
+        return solutions[index], fractions[index]
+    if min_progress is None:
+        return None
+    nearest, _ = kinematics.solve_camera_local(np.asarray(T_world_desired, np.float64), q)
+    remaining = pose_distance(kinematics.camera_pose_of(nearest), T_world_desired)
+    progress = 1 - remaining / max(pose_distance(T_world_cam, T_world_desired), 1e-12)
+    return (nearest, progress) if progress >= min_progress else None
 
 
 def run_episode(
@@ -136,7 +179,12 @@ def run_episode(
     def solve(command: Command) -> tuple[np.ndarray, float] | None:
         started = time.perf_counter()
         found = reach(
-            kinematics, current.T_world_cam, config.scaled(current, command), q, config.backoff
+            kinematics,
+            current.T_world_cam,
+            config.scaled(current, command),
+            q,
+            config.backoff,
+            config.min_progress,
         )
         timing["ik"] += time.perf_counter() - started
         return found

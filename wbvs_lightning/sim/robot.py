@@ -152,23 +152,34 @@ class PandaKinematics:
         return self.solve(T_base_cam @ torch.linalg.inv(T_HAND_CAM), q_seed)
 
     def hand_pose_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``T_base_hand`` ``(4, 4)`` and the geometric Jacobian ``(6, 7)`` (rows: linear, then
-        angular velocity of the hand in the base frame) of one joint vector ``(7,)``, in float64
-        numpy: the fast path of ``solve_camera_local``."""
-        transform = np.eye(4)
-        origins, axes = [], []
-        for offset, angle in zip(self._joint_offsets, q, strict=True):
+        """``T_base_hand`` ``(..., 4, 4)`` and the geometric Jacobian ``(..., 6, 7)`` (rows:
+        linear, then angular velocity of the hand in the base frame) of joint vectors
+        ``(..., 7)``, in float64 numpy: the fast path of ``solve_camera_local``."""
+        q = np.asarray(q, dtype=np.float64)
+        batch = q.shape[:-1]
+        cosines, sines = np.cos(q), np.sin(q)
+        transform = np.broadcast_to(np.eye(4), (*batch, 4, 4))
+        origins, axes = np.empty((*batch, 3, ARM_JOINTS)), np.empty((*batch, 3, ARM_JOINTS))
+        for joint, offset in enumerate(self._joint_offsets):
             transform = transform @ offset
-            origins.append(transform[:3, 3].copy())
-            axes.append(transform[:3, 2].copy())  # every Panda joint turns about its local z
-            c, s = math.cos(angle), math.sin(angle)
-            transform = transform @ np.array(
-                [[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64
-            )
+            origins[..., joint] = transform[..., :3, 3]
+            axes[..., joint] = transform[..., :3, 2]  # every Panda joint turns about its local z
+            # times Rz(q): only the first two columns turn
+            c, s = cosines[..., joint, None], sines[..., joint, None]
+            x, y = transform[..., :, 0], transform[..., :, 1]
+            transform[..., :, 0], transform[..., :, 1] = c * x + s * y, c * y - s * x
         transform = transform @ self._fixed_after
-        axes_array = np.array(axes)
-        linear = np.cross(axes_array, transform[:3, 3] - np.array(origins))
-        return transform, np.concatenate([linear.T, axes_array.T])
+        lever = transform[..., :3, 3:] - origins
+        (ax, ay, az), (lx, ly, lz) = (
+            (axes[..., i, :] for i in range(3)),
+            (lever[..., i, :] for i in range(3)),
+        )
+        linear = np.stack([ay * lz - az * ly, az * lx - ax * lz, ax * ly - ay * lx], -2)
+        return transform, np.concatenate([linear, axes], -2)
+
+    def camera_pose_of(self, q: np.ndarray) -> np.ndarray:
+        """OpenCV ``T_base_cam`` ``(..., 4, 4)`` of joint vectors ``(..., 7)``, float64 numpy."""
+        return self.hand_pose_and_jacobian(q)[0] @ T_HAND_CAM.double().numpy()
 
     def solve_camera_local(
         self,
@@ -176,34 +187,83 @@ class PandaKinematics:
         q_seed: np.ndarray,
         max_iterations: int = 100,
         damping: float = 1e-3,
-    ) -> tuple[np.ndarray, bool]:
-        """Damped least-squares IK for one camera pose ``(4, 4)`` from ``q_seed`` ``(7,)``,
-        staying on the seed's branch (the joints clamped to their limits after every step):
-        returns ``q`` and whether it reaches the pose within the solver's tolerances. Iterates
-        to 1/100 of them, so that servo steps far below the tolerances are still taken."""
+        groups_last: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | bool]:
+        """Damped least-squares IK for camera poses ``(..., 4, 4)`` from ``q_seed`` ``(..., 7)``
+        (broadcast against each other), staying on each seed's branch (the joints clamped to
+        their limits after every step): returns ``q`` ``(..., 7)`` and whether each reaches its
+        pose within the solver's tolerances (a bool for one pose). Iterates to 1/100 of them,
+        so that servo steps far below the tolerances are still taken; with ``groups_last``, the
+        problems along the last batch axis (restarts of one pose) stop once one reaches the
+        tolerances."""
         goal = np.asarray(T_base_cam, dtype=np.float64) @ self._hand_cam_inverse
+        q = np.asarray(q_seed, dtype=np.float64)
+        shape = np.broadcast_shapes(goal.shape[:-2], q.shape[:-1])
+        goal = np.broadcast_to(goal, (*shape, 4, 4)).reshape(-1, 4, 4)
+        q = np.broadcast_to(q, (*shape, ARM_JOINTS)).reshape(-1, ARM_JOINTS)
+        group = np.arange(len(q)) // shape[-1] if groups_last and shape else None
+        q, reached = self._damped_least_squares(goal, q, max_iterations, damping, group)
+        if not shape:
+            return q[0], bool(reached[0])
+        return q.reshape(*shape, ARM_JOINTS), reached.reshape(shape)
+
+    def _damped_least_squares(
+        self,
+        goal: np.ndarray,
+        q: np.ndarray,
+        max_iterations: int,
+        damping: float,
+        group: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Hand poses ``goal`` ``(B, 4, 4)`` from ``q`` ``(B, 7)``; a problem stops at 1/100 of
+        the tolerances, and every problem of its ``group`` ``(B,)`` once one reaches them."""
         lower, upper = self.lower.double().numpy(), self.upper.double().numpy()
-        q = np.clip(np.asarray(q_seed, dtype=np.float64), lower, upper)
-        for _ in range(max_iterations):
-            hand, jacobian = self.hand_pose_and_jacobian(q)
-            error = np.concatenate(
-                [goal[:3, 3] - hand[:3, 3], _rotation_vector(goal[:3, :3] @ hand[:3, :3].T)]
+        q = np.clip(q, lower, upper)
+        tolerance = np.array([self.position_tolerance, self.rotation_tolerance])
+        active = np.ones(len(q), dtype=bool)
+        for _ in range(max_iterations + 1):
+            hand, jacobian = self.hand_pose_and_jacobian(q[active])
+            error = _pose_error(goal[active], hand)
+            norms = np.stack(
+                [np.linalg.norm(error[:, :3], axis=-1), np.linalg.norm(error[:, 3:], axis=-1)], -1
             )
-            position_error, rotation_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
-            if (
-                position_error < 0.01 * self.position_tolerance
-                and rotation_error < 0.01 * self.rotation_tolerance
-            ):
+            indices = np.flatnonzero(active)
+            if group is not None:
+                done_groups = np.unique(group[indices[(norms < tolerance).all(-1)]])
+                active[np.isin(group, done_groups)] = False
+            active[indices[(norms < 0.01 * tolerance).all(-1)]] = False
+            moving = active[indices]
+            if not moving.any() or _ == max_iterations:
                 break
-            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping * np.eye(6), error)
-            q = np.clip(q + step, lower, upper)
-        hand, _ = self.hand_pose_and_jacobian(q)
-        position_error = np.linalg.norm(goal[:3, 3] - hand[:3, 3])
-        rotation_error = np.linalg.norm(_rotation_vector(goal[:3, :3] @ hand[:3, :3].T))
-        reached = (
-            position_error < self.position_tolerance and rotation_error < self.rotation_tolerance
+            jacobian, error = jacobian[moving], error[moving]
+            normal = jacobian @ jacobian.transpose(0, 2, 1) + damping * np.eye(6)
+            step = jacobian.transpose(0, 2, 1) @ np.linalg.solve(normal, error[..., None])
+            q[active] = np.clip(q[active] + step[..., 0], lower, upper)
+        error = _pose_error(goal, self.hand_pose_and_jacobian(q)[0])
+        reached = (np.linalg.norm(error[:, :3], axis=-1) < self.position_tolerance) & (
+            np.linalg.norm(error[:, 3:], axis=-1) < self.rotation_tolerance
         )
-        return q, bool(reached)
+        return q, reached
+
+    def solve_camera_restarting(
+        self, T_base_cam: np.ndarray, q_seed: np.ndarray, retries: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``solve_camera_local`` for poses ``(N, 4, 4)`` from ``q_seed`` ``(7,)`` and from
+        ``retries`` (default ``self.retries``) fixed random configurations at once, a pose's
+        restarts stopping once one reaches it: per pose the reaching solution nearest ``q_seed``
+        ``(N, 7)`` and whether there is one ``(N,)``."""
+        generator = torch.Generator().manual_seed(0)
+        count = retries or self.retries
+        random = self.lower + (self.upper - self.lower) * torch.rand(
+            count, ARM_JOINTS, generator=generator
+        )
+        seeds = np.concatenate([np.asarray(q_seed, np.float64)[None], random.double().numpy()])
+        poses = np.asarray(T_base_cam, dtype=np.float64)
+        solutions, reached = self.solve_camera_local(poses[:, None], seeds[None], groups_last=True)
+        distance = np.where(reached, np.linalg.norm(solutions - seeds[0], axis=-1), np.inf)
+        best = distance.argmin(-1)
+        rows = np.arange(len(poses))
+        return solutions[rows, best], reached[rows, best]
 
     @property
     def _hand_cam_inverse(self) -> np.ndarray:
@@ -230,25 +290,35 @@ def _serial_offsets(chain) -> tuple[list[np.ndarray], np.ndarray]:
     return offsets, pending
 
 
-def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """Axis times angle ``(3,)`` of a ``(3, 3)`` rotation (float64 numpy)."""
-    angle = math.acos(float(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
-    axis = np.array(
+def _pose_error(goal: np.ndarray, hand: np.ndarray) -> np.ndarray:
+    """``(B, 6)``: position error (m), then the rotation vector (rad) from ``hand`` to ``goal``,
+    both ``(B, 4, 4)`` in the base frame."""
+    rotation = _rotation_vectors(goal[:, :3, :3] @ hand[:, :3, :3].transpose(0, 2, 1))
+    return np.concatenate([goal[:, :3, 3] - hand[:, :3, 3], rotation], -1)
+
+
+def _rotation_vectors(rotation: np.ndarray) -> np.ndarray:
+    """Axis times angle ``(B, 3)`` of ``(B, 3, 3)`` rotations (float64 numpy)."""
+    trace = np.trace(rotation, axis1=-2, axis2=-1)
+    angle = np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
+    antisymmetric = np.stack(
         [
-            rotation[2, 1] - rotation[1, 2],
-            rotation[0, 2] - rotation[2, 0],
-            rotation[1, 0] - rotation[0, 1],
-        ]
-    )
-    if angle < 1e-6:
-        return 0.5 * axis
-    if angle > math.pi - 1e-4:  # near pi the antisymmetric part vanishes: use the diagonal
-        column = int(np.argmax(np.diag(rotation)))
-        axis = (rotation[:, column] + np.eye(3)[column]) / math.sqrt(
-            2 * (1 + rotation[column, column])
+            rotation[:, 2, 1] - rotation[:, 1, 2],
+            rotation[:, 0, 2] - rotation[:, 2, 0],
+            rotation[:, 1, 0] - rotation[:, 0, 1],
+        ],
+        -1,
+    )  # 2 sin(angle) axis
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(angle < 1e-6, 0.5, angle / (2 * np.sin(angle)))
+    vectors = antisymmetric * scale[:, None]
+    for row in np.flatnonzero(angle > math.pi - 1e-4):  # the antisymmetric part vanishes
+        column = int(np.argmax(np.diag(rotation[row])))
+        axis = (rotation[row, :, column] + np.eye(3)[column]) / math.sqrt(
+            2 * (1 + rotation[row, column, column])
         )
-        return axis * angle
-    return axis * angle / (2 * math.sin(angle))
+        vectors[row] = axis * angle[row]
+    return vectors
 
 
 @dataclass(frozen=True)
