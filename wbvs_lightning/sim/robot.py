@@ -110,10 +110,7 @@ class PandaKinematics:
         import pytorch_kinematics as pk
 
         batch = T_base_hand.shape[0]
-        generator = torch.Generator().manual_seed(0)
-        retries = self.lower + (self.upper - self.lower) * torch.rand(
-            self.retries, ARM_JOINTS, generator=generator
-        )
+        retries = self._random_configurations(self.retries)
         if q_seed is not None:
             retries = torch.cat([q_seed.float().reshape(-1, ARM_JOINTS)[:1], retries[1:]])
         solver = pk.PseudoInverseIK(
@@ -221,28 +218,25 @@ class PandaKinematics:
         q = np.clip(q, lower, upper)
         tolerance = np.array([self.position_tolerance, self.rotation_tolerance])
         active = np.ones(len(q), dtype=bool)
-        for _ in range(max_iterations + 1):
+        reached = np.zeros(len(q), dtype=bool)  # of each q as last checked, which is its final
+        for iteration in range(max_iterations + 1):
             hand, jacobian = self.hand_pose_and_jacobian(q[active])
             error = _pose_error(goal[active], hand)
             norms = np.stack(
                 [np.linalg.norm(error[:, :3], axis=-1), np.linalg.norm(error[:, 3:], axis=-1)], -1
             )
             indices = np.flatnonzero(active)
+            reached[indices] = (norms < tolerance).all(-1)
             if group is not None:
-                done_groups = np.unique(group[indices[(norms < tolerance).all(-1)]])
-                active[np.isin(group, done_groups)] = False
+                active[np.isin(group, np.unique(group[indices[reached[indices]]]))] = False
             active[indices[(norms < 0.01 * tolerance).all(-1)]] = False
             moving = active[indices]
-            if not moving.any() or _ == max_iterations:
+            if not moving.any() or iteration == max_iterations:
                 break
             jacobian, error = jacobian[moving], error[moving]
             normal = jacobian @ jacobian.transpose(0, 2, 1) + damping * np.eye(6)
             step = jacobian.transpose(0, 2, 1) @ np.linalg.solve(normal, error[..., None])
             q[active] = np.clip(q[active] + step[..., 0], lower, upper)
-        error = _pose_error(goal, self.hand_pose_and_jacobian(q)[0])
-        reached = (np.linalg.norm(error[:, :3], axis=-1) < self.position_tolerance) & (
-            np.linalg.norm(error[:, 3:], axis=-1) < self.rotation_tolerance
-        )
         return q, reached
 
     def solve_camera_restarting(
@@ -252,18 +246,21 @@ class PandaKinematics:
         ``retries`` (default ``self.retries``) fixed random configurations at once, a pose's
         restarts stopping once one reaches it: per pose the reaching solution nearest ``q_seed``
         ``(N, 7)`` and whether there is one ``(N,)``."""
-        generator = torch.Generator().manual_seed(0)
-        count = retries or self.retries
-        random = self.lower + (self.upper - self.lower) * torch.rand(
-            count, ARM_JOINTS, generator=generator
-        )
-        seeds = np.concatenate([np.asarray(q_seed, np.float64)[None], random.double().numpy()])
+        random = self._random_configurations(retries or self.retries).double().numpy()
+        seeds = np.concatenate([np.asarray(q_seed, np.float64)[None], random])
         poses = np.asarray(T_base_cam, dtype=np.float64)
         solutions, reached = self.solve_camera_local(poses[:, None], seeds[None], groups_last=True)
         distance = np.where(reached, np.linalg.norm(solutions - seeds[0], axis=-1), np.inf)
         best = distance.argmin(-1)
         rows = np.arange(len(poses))
         return solutions[rows, best], reached[rows, best]
+
+    def _random_configurations(self, count: int) -> torch.Tensor:
+        """``(count, 7)`` joint vectors inside the limits, the same ones at every call."""
+        generator = torch.Generator().manual_seed(0)
+        return self.lower + (self.upper - self.lower) * torch.rand(
+            count, ARM_JOINTS, generator=generator
+        )
 
     @property
     def _hand_cam_inverse(self) -> np.ndarray:
