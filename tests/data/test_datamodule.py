@@ -1,5 +1,6 @@
 import pickle
 
+import numpy as np
 import pytest
 import torch
 
@@ -128,6 +129,40 @@ def test_bank_pairs_are_distinct_views_in_range(tmp_path):
     for index in range(6):
         pair = dataset[index]
         assert not torch.equal(pair["T_world_cam_src"], pair["T_world_cam_tar"])
+
+
+def test_pairs_share_a_light_when_the_bank_has_lights(tmp_path):
+    render = RenderConfig(image_size=32, lights=3)
+    dm = datamodule(
+        tmp_path, mode="bank", render=render, views_per_object=12, precompute_views=True
+    )
+    dataset = dm.dataset("train")
+    bank = dataset.source
+    poses = [array["T_world_cam"] for array in bank.arrays]
+    for index in range(12):
+        pair = dataset[index]
+        views = poses[int(pair["object_index"])]
+        src, tar = (
+            int(np.flatnonzero((views == pair[f"T_world_cam_{end}"].numpy()).all((1, 2)))[0])
+            for end in ("src", "tar")
+        )
+        assert src != tar and src % 3 == tar % 3 == int(pair["light"])
+    # the views of one light are lit alike, those of two lights are not (same pose not needed:
+    # the mean brightness of an object's views moves with its light)
+    brightness = [bank.arrays[0]["rgb"][i][bank.arrays[0]["mask"][i]].mean() for i in range(12)]
+    per_light = [np.mean(brightness[light::3]) for light in range(3)]
+    assert max(per_light) - min(per_light) > 3
+    assert datamodule(tmp_path, mode="bank").dataset("train")[0]["light"] == -1
+    online = datamodule(tmp_path, mode="online", render=render).dataset("train")
+    online_lights = {int(online[index]["light"]) for index in range(3)}
+    assert len(online_lights) == 3 and min(online_lights) >= 0  # a light of each pair's own
+    with pytest.raises(ValueError, match="at least 2 per light"):
+        datamodule(tmp_path, mode="bank", render=render, views_per_object=5).dataset("train")
+    # a bank made before the setting existed keeps its key (this one's, from that version)
+    assert ViewBank(bank.objects, TINY, 5, 0, tmp_path).key == "5f549c55d5a5401a"
+    assert ViewBank(bank.objects, RenderConfig(image_size=32, lights=2), 5, 0, tmp_path).key != (
+        "5f549c55d5a5401a"
+    )
 
 
 @pytest.mark.parametrize("centering", [True, False])

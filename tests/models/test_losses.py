@@ -111,3 +111,16 @@ def test_batch_pairs_keep_the_batch_angle_bound():
     pairs = batch_to_image_pairs(batch, centred=True)
     assert len(pairs["src"]) < 16 * 15
     assert (pairs["angle"] <= bound + 1e-5).all()
+
+
+def test_batch_pairs_stay_under_one_light_where_pairs_share_lights():
+    batch = _batch_of_views([0, 0, 0, 0, 1])
+    batch["angle"][:] = math.pi
+    batch["light"] = torch.tensor([2, 2, 5, -1, 2])  # -1: each view its own light
+    pairs = batch_to_image_pairs(batch, centred=True)
+    lights = torch.cat([batch["light"]] * 2)
+    src, tar = pairs["src"], pairs["tar"]
+    # object 0: 4 images under light 2 (12 pairs), 2 under light 5 (2), 2 pairable with any
+    # other of the object's 8 (2 x 7 from them, 6 x 2 to them); object 1: its own pair (2)
+    assert len(src) == 12 + 2 + (2 * 7 + 6 * 2) + 2
+    assert ((lights[src] == lights[tar]) | (lights[src] < 0) | (lights[tar] < 0)).all()

@@ -19,6 +19,7 @@ from wbvs_lightning.nets import (
     MLPTransformer,
     RelativePoseRegressor,
 )
+from wbvs_lightning.nets.transformer import polar_factor
 
 
 def random_poses(n: int, seed: int, translation: float = 0.0) -> torch.Tensor:
@@ -46,6 +47,17 @@ def test_every_backbone_gives_features_and_channels_last_changes_nothing(backbon
     with torch.no_grad():
         torch.testing.assert_close(fast(images), plain(images), atol=1e-4, rtol=1e-4)
     assert plain(images).shape == (2, 9)
+
+
+def test_bn_momentum_sets_every_trunk_batchnorm():
+    def momenta(extractor: FeatureExtractor) -> set[float]:
+        layers = extractor.trunk.modules()
+        return {m.momentum for m in layers if isinstance(m, torch.nn.BatchNorm2d)}
+
+    assert momenta(FeatureExtractor(backbone="mobilenet_v3_small")) == {0.01}  # torchvision's
+    assert momenta(FeatureExtractor(backbone="mobilenet_v3_small", bn_momentum=0.1)) == {0.1}
+    with pytest.raises(ValueError, match="bn_momentum=0"):
+        FeatureExtractor(bn_momentum=0)
 
 
 def test_compiled_trunk_is_kept_out_of_the_state_dict():
@@ -100,8 +112,9 @@ def test_identity_pose_is_learnable():
     assert first > 0.1 and loss.item() < 1e-3 * first
 
 
-def test_group_transformer_is_an_action_with_orthonormal_frames():
-    h = GroupTransformer(feature_dim=12)
+@pytest.mark.parametrize("orthonormalization", ["qr", "polar"])
+def test_group_transformer_is_an_action_with_orthonormal_frames(orthonormalization):
+    h = GroupTransformer(feature_dim=12, orthonormalization=orthonormalization)
     f = h.embed(torch.randn(6, 12))
     points = h.as_points(f)
     gram = points.transpose(1, 2) @ points
@@ -118,6 +131,28 @@ def test_group_transformer_is_an_action_with_orthonormal_frames():
     assert torch.allclose(distance, math.sqrt(8 / 3) * torch.sin(angle / 2), atol=1e-5)
     with pytest.raises(ValueError, match="multiple of 3"):
         GroupTransformer(feature_dim=128)
+    with pytest.raises(ValueError, match="'qr' or 'polar'"):
+        GroupTransformer(feature_dim=12, orthonormalization="svd")
+
+
+def test_polar_frames_are_the_nearest_orthonormal_ones_and_commute_with_rotations():
+    g = torch.Generator().manual_seed(0)
+    # columns stretched unevenly, as an extractor's raw output would be
+    raw = torch.randn(8, 14, 3, generator=g, dtype=torch.float64) * torch.tensor([1.0, 0.3, 0.05])
+    u, _, vh = torch.linalg.svd(raw, full_matrices=False)
+    torch.testing.assert_close(polar_factor(raw), u @ vh, atol=1e-9, rtol=0)
+    rotation = random_rotation(8, g).double()
+    h = GroupTransformer(feature_dim=42, orthonormalization="polar")
+    rotated = h.embed((raw @ rotation).flatten(1).float())
+    expected = (h.as_points(h.embed(raw.flatten(1).float())) @ rotation.float()).flatten(1)
+    torch.testing.assert_close(rotated, expected, atol=1e-5, rtol=0)
+    qr = GroupTransformer(feature_dim=42)  # Gram-Schmidt does not commute with rotations
+    qr_expected = (qr.as_points(qr.embed(raw.flatten(1).float())) @ rotation.float()).flatten(1)
+    assert (qr.embed((raw @ rotation).flatten(1).float()) - qr_expected).abs().max() > 0.1
+    # finite gradients where the singular values coincide (an orthonormal input)
+    orthonormal = u.clone().requires_grad_()
+    polar_factor(orthonormal).pow(3).sum().backward()
+    assert orthonormal.grad.isfinite().all()
 
 
 def test_group_transformer_with_free_centroid_translates_only_the_centroid():

@@ -60,6 +60,22 @@ def test_rendering_is_deterministic(assets, small_render):
     assert not np.array_equal(first.rgb, other.rgb)
 
 
+def test_a_given_light_is_kept_and_a_drawn_one_varies(assets, small_render):
+    renderer = ObjectRenderer(assets, small_render)
+    T = renderer.sample_pose(0, np.random.default_rng(3))
+    light = renderer.draw_light(np.random.default_rng(0))
+    other = renderer.draw_light(np.random.default_rng(1))
+    # background and occluders from one seed: only the light differs between the renders
+    lit = [renderer.render(0, T, np.random.default_rng(5), chosen) for chosen in (light, other)]
+    again = renderer.render(0, T, np.random.default_rng(5), light)
+    assert np.array_equal(lit[0].rgb, again.rgb)
+    object_pixels = lit[0].mask & lit[1].mask
+    difference = np.abs(lit[0].rgb.astype(int) - lit[1].rgb.astype(int))[object_pixels]
+    assert difference.mean() > 5  # grey levels
+    fixed = ObjectRenderer(assets, RenderConfig(image_size=64, randomize_lighting=False))
+    assert fixed.draw_light(np.random.default_rng(0)) is None
+
+
 def test_occluders_hide_part_of_the_object(assets):
     base = RenderConfig(image_size=64, max_occluders=0, randomize_lighting=False)
     occluded = RenderConfig(
@@ -85,6 +101,7 @@ def test_occluders_hide_part_of_the_object(assets):
         ("fov_deg", 200.0),
         ("image_size", 4),
         ("background", "plaid"),
+        ("lights", -1),
     ],
 )
 def test_bad_render_values_name_the_key(field, value):

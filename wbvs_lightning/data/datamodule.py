@@ -77,21 +77,24 @@ class PairDataset(Dataset):
             object_index = int(rng.integers(self.num_objects))
         else:
             object_index = int(rng.choice(self.num_objects, p=self.object_weights))
-        if not self.precompute_views:
+        if not self.precompute_views and isinstance(self.source, OnlineSource):
             view_src, view_tar = self.source.draw_pair(object_index, self.pair, rng)
-            return views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
+            sample = views_to_pair(view_src, view_tar, object_index, self.render, self.pair)
+            # a pair's views share a fresh light of their own: no other pair is lit by it
+            light = int(rng.integers(2**62)) if self.render.shared_lights else -1
+            return {**sample, "light": torch.tensor(light)}
         src, tar = self.source.draw_pair_indices(object_index, self.pair, rng)
+        light = torch.tensor(self.source.light_of(src))
+        if not self.precompute_views:
+            views = (self.source.view(object_index, index) for index in (src, tar))
+            sample = views_to_pair(*views, object_index, self.render, self.pair)
+            return {**sample, "light": light}
         views = self.prepared_views()[object_index]
         src_view, tar_view = ({key: value[i] for key, value in views.items()} for i in (src, tar))
         for view in (src_view, tar_view):
             view["image"] = view["image"].float() / 255
-        return prepared_to_pair(
-            src_view,
-            tar_view,
-            object_index,
-            self.render,
-            self.pair,
-        )
+        sample = prepared_to_pair(src_view, tar_view, object_index, self.render, self.pair)
+        return {**sample, "light": light}
 
 
 class EpochSampler(Sampler[int]):

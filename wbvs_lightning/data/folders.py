@@ -203,6 +203,10 @@ class FolderSource:
             for v in self.views
         ]
 
+    def light_of(self, view_index: int) -> int:
+        """-1: captured views are lit as they were; every pair of them is used."""
+        return -1
+
     def draw_pair_indices(
         self, object_index: int, config: PairConfig, rng: np.random.Generator
     ) -> tuple[int, int]:

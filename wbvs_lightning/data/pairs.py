@@ -178,11 +178,14 @@ def pick_in_range(angles: np.ndarray, config: PairConfig, rng: np.random.Generat
 
 
 def draw_pair_indices(
-    T_world_cam: np.ndarray, config: PairConfig, rng: np.random.Generator
+    T_world_cam: np.ndarray, config: PairConfig, rng: np.random.Generator, lights: int = 0
 ) -> tuple[int, int]:
     """Indices of two distinct views among ``(N, 4, 4)`` camera poses whose relative rotation
-    lies in the pair's range (else is the nearest to it)."""
+    lies in the pair's range (else is the nearest to it); with ``lights``, view ``i`` is lit by
+    light ``i mod lights`` and the two share one."""
     source = int(rng.integers(len(T_world_cam)))
     angles = camera_angles(np.asarray(T_world_cam[source]), np.asarray(T_world_cam))
+    if lights:
+        angles[np.arange(len(angles)) % lights != source % lights] = np.inf
     angles[source] = np.inf  # never pair a view with itself
     return source, pick_in_range(angles, config, rng)

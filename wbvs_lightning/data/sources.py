@@ -36,7 +36,8 @@ class OnlineSource:
         ranges are reachable too).
         """
         renderer = self.renderer
-        source = renderer.sample_view(object_index, rng)
+        light = renderer.draw_light(rng) if renderer.config.shared_lights else None
+        source = renderer.sample_view(object_index, rng, light=light)
         angle_range = (config.min_angle_deg, config.max_angle_deg)
         for _ in range(20):
             poses = np.concatenate(
@@ -48,20 +49,23 @@ class OnlineSource:
                 ]
             )
             pose = poses[pick_in_range(camera_angles(source.T_world_cam, poses), config, rng)]
-            target = renderer.render(object_index, pose, rng)
+            target = renderer.render(object_index, pose, rng, light)
             if renderer.accepts(target):
                 return source, target
-        return source, renderer.sample_view(object_index, rng)
+        return source, renderer.sample_view(object_index, rng, light=light)
 
 
 def bank_key(
     objects: list[ObjectAsset], render: RenderConfig, views_per_object: int, seed: int
 ) -> str:
     """Hash of everything that determines a bank's images."""
+    settings = render.to_dict()
+    if not settings["lights"]:
+        del settings["lights"]  # the banks made before the setting existed
     content = {
         "version": BANK_FORMAT_VERSION,
         "objects": [(o.object_id, o.digest) for o in objects],
-        "render": render.to_dict(),
+        "render": settings,
         "views_per_object": views_per_object,
         "seed": seed,
     }
@@ -156,8 +160,11 @@ class ViewBank:
         seed: int,
         cache_dir: str | os.PathLike,
     ) -> None:
-        if views_per_object < 2:
-            raise ValueError(f"views_per_object={views_per_object!r} must be at least 2")
+        if views_per_object < 2 * max(render.shared_lights, 1):
+            raise ValueError(
+                f"views_per_object={views_per_object!r} must be at least 2 per light "
+                f"(render.lights={render.lights})"
+            )
         self.objects = objects
         self.render_config = render
         self.views_per_object = views_per_object
@@ -201,9 +208,11 @@ class ViewBank:
         rng = np.random.default_rng([self.seed, 0xBA7C])
         try:
             for object_index, asset in enumerate(self.objects):
+                count = self.render_config.shared_lights
+                lights = [renderer.draw_light(rng) for _ in range(count)] or [None]
                 views = [
-                    renderer.sample_view(object_index, rng)
-                    for _ in tqdm(
+                    renderer.sample_view(object_index, rng, light=lights[i % len(lights)])
+                    for i in tqdm(
                         range(self.views_per_object),
                         desc=f"bank {asset.object_id}",
                         disable=None if progress else True,  # None: only on a terminal
@@ -272,8 +281,9 @@ class ViewBank:
         self, object_index: int, config: PairConfig, rng: np.random.Generator
     ) -> tuple[int, int]:
         """Indices of two distinct bank views of the object with a camera rotation in the
-        pair's range."""
-        return draw_pair_indices(self.arrays[object_index]["T_world_cam"], config, rng)
+        pair's range, under one light when ``render.lights`` is set."""
+        poses = self.arrays[object_index]["T_world_cam"]
+        return draw_pair_indices(poses, config, rng, self.render_config.shared_lights)
 
     def draw_pair(
         self, object_index: int, config: PairConfig, rng: np.random.Generator
@@ -281,3 +291,8 @@ class ViewBank:
         """The two views of ``draw_pair_indices``."""
         source, target = self.draw_pair_indices(object_index, config, rng)
         return self.view(object_index, source), self.view(object_index, target)
+
+    def light_of(self, view_index: int) -> int:
+        """Which of the object's ``render.lights`` lit the view (-1: a light of its own)."""
+        lights = self.render_config.shared_lights
+        return view_index % lights if lights else -1

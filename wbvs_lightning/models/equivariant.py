@@ -25,15 +25,20 @@ def batch_to_image_pairs(batch: dict[str, Tensor], centred: bool) -> dict[str, T
     pair whose ``p`` follows from their image frames ``T_world_view`` (the object is fixed in the
     world), with zero translation when ``centred`` (as in ``views_to_pair``). Pairs whose rotation
     exceeds the largest rotation among the batch's own pairs are dropped, so a baseline
-    curriculum still bounds them. Returns ``src`` and ``tar`` ``(N,)`` indices into the images,
-    ``pose`` ``(N, 7)`` of ``T_src_tar`` and ``angle`` ``(N,)`` (rad); the batch's own pairs are
-    among them.
+    curriculum still bounds them; so are images lit differently where pairs share a light
+    (``batch["light"]``, from ``render.lights``; -1: any two). Returns ``src`` and ``tar``
+    ``(N,)`` indices into the images, ``pose`` ``(N, 7)`` of ``T_src_tar`` and ``angle``
+    ``(N,)`` (rad); the batch's own pairs are among them.
     """
     objects = torch.cat([batch["object_index"], batch["object_index"]])
     views = torch.cat([batch["T_world_view_src"], batch["T_world_view_tar"]]).double()
     same = (objects[:, None] == objects[None, :]) & ~torch.eye(
         len(objects), dtype=torch.bool, device=objects.device
     )
+    if "light" in batch:
+        lights = torch.cat([batch["light"], batch["light"]])
+        any_light = lights < 0
+        same &= (lights[:, None] == lights[None, :]) | any_light[:, None] | any_light[None, :]
     src, tar = same.nonzero(as_tuple=True)
     T_src_tar = poses_to_relative(views[src], views[tar])
     if centred:

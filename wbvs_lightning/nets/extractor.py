@@ -47,6 +47,10 @@ class FeatureExtractor(nn.Module):
         compile: run the trunk through ``torch.compile`` (inductor; needs a C++ compiler on
             CPU). The compiled graph is built at the first call and is not saved: checkpoints
             hold the plain trunk's weights.
+        bn_momentum: momentum of the trunk's BatchNorm running statistics (what validation and
+            inference normalise with); ``None`` keeps torchvision's (0.1 for ResNet18, 0.01 for
+            the MobileNetV3s, whose statistics then lag training by hundreds of steps: a net
+            trained from scratch validates as if constant at first).
 
     The MLP is Linear-BN-ReLU, Linear-BN-ReLU, Linear: the last layer has no ReLU so that
     features can take any sign. Inputs are in [0, 1] and normalised with ImageNet statistics.
@@ -60,6 +64,7 @@ class FeatureExtractor(nn.Module):
         hidden_dim: int = 512,
         channels_last: bool = False,
         compile: bool = False,
+        bn_momentum: float | None = None,
     ) -> None:
         super().__init__()
         if feature_dim < 1:
@@ -68,9 +73,15 @@ class FeatureExtractor(nn.Module):
             raise ValueError(f"backbone={backbone!r} is unknown; choose one of {sorted(BACKBONES)}")
         if weights not in (None, "imagenet"):
             raise ValueError(f"weights={weights!r} must be null or 'imagenet'")
+        if bn_momentum is not None and not 0 < bn_momentum <= 1:
+            raise ValueError(f"bn_momentum={bn_momentum!r} must lie in (0, 1] (or be null)")
         build, weight_enum, trunk_dim, classifier = BACKBONES[backbone]
         trunk = build(weights=weight_enum.DEFAULT if weights == "imagenet" else None)
         setattr(trunk, classifier, nn.Identity())
+        if bn_momentum is not None:
+            for layer in trunk.modules():
+                if isinstance(layer, nn.modules.batchnorm._BatchNorm):
+                    layer.momentum = bn_momentum
         self.channels_last = channels_last
         self.trunk = trunk.to(memory_format=torch.channels_last) if channels_last else trunk
         self.compile = compile

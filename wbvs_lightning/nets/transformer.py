@@ -6,6 +6,8 @@ Each transformer also owns ``embed``, the map from the extractor's raw output to
 acts on (identity for the MLP, orthonormal K x 3 frames for the group action).
 """
 
+from typing import Literal
+
 import torch
 from torch import Tensor, nn
 
@@ -48,10 +50,13 @@ class GroupTransformer(FeatureTransformer):
     i.e. each point is re-expressed in the target camera frame. Equivariance holds by
     construction and inference is closed-form (``inference.procrustes``).
 
-    ``embed`` orthonormalises the three K-dim columns (QR, the Gram-Schmidt of the prototype)
-    and scales them so ``F^T F = I / 3`` and ``||F|| = 1``: without it the features collapse to
-    rank 1. Under that constraint ``||h(F, p) - F|| = sqrt(8/3) sin(angle / 2)`` for every ``F``,
-    so the paper's geodesic loss is constant: the constraint replaces it.
+    ``embed`` orthonormalises the three K-dim columns and scales them so ``F^T F = I / 3`` and
+    ``||F|| = 1``: without it the features collapse to rank 1. ``orthonormalization`` picks how:
+    ``qr`` (Gram-Schmidt, the prototype's) or ``polar`` (the nearest orthonormal frame,
+    ``polar_factor``), which commutes with rotations, ``embed(raw R) = embed(raw) R``, so the
+    extractor only has to be equivariant up to a symmetric stretch of the frame. Under the
+    constraint ``||h(F, p) - F|| = sqrt(8/3) sin(angle / 2)`` for every ``F``, so the paper's
+    geodesic loss is constant: the constraint replaces it.
 
     Orthonormal columns cannot be translated (``F - t^T`` is no longer orthonormal), so for
     uncentred views, where ``p`` has a translation, set ``free_centroid``: the points' centroid
@@ -60,16 +65,23 @@ class GroupTransformer(FeatureTransformer):
     """
 
     def __init__(
-        self, feature_dim: int, orthonormalize: bool = True, free_centroid: bool = False
+        self,
+        feature_dim: int,
+        orthonormalize: bool = True,
+        free_centroid: bool = False,
+        orthonormalization: Literal["qr", "polar"] = "qr",
     ) -> None:
         super().__init__()
         if feature_dim < 3 or feature_dim % 3:
             raise ValueError(
                 f"feature_dim={feature_dim!r} must be a positive multiple of 3 (group transformer)"
             )
+        if orthonormalization not in ("qr", "polar"):
+            raise ValueError(f"orthonormalization={orthonormalization!r} must be 'qr' or 'polar'")
         self.feature_dim = feature_dim
         self.points = feature_dim // 3
         self.orthonormalize = orthonormalize
+        self.orthonormalization = orthonormalization
         self.free_centroid = free_centroid
 
     def as_points(self, features: Tensor) -> Tensor:
@@ -79,7 +91,9 @@ class GroupTransformer(FeatureTransformer):
         points = self.as_points(raw.float())  # QR needs float32 under mixed precision
         centroid = points.mean(1, keepdim=True) if self.free_centroid else 0.0
         points = points - centroid
-        if self.orthonormalize:
+        if self.orthonormalize and self.orthonormalization == "polar":
+            points = polar_factor(points) / 3**0.5
+        elif self.orthonormalize:
             q, r = torch.linalg.qr(points)
             # fix QR's sign ambiguity so the frame varies smoothly with the input
             signs = torch.sign(torch.diagonal(r, dim1=-2, dim2=-1))
@@ -92,3 +106,17 @@ class GroupTransformer(FeatureTransformer):
         rotation = quaternion_to_matrix(pose[:, 3:])
         points = self.as_points(features) - pose[:, None, :3]
         return (points @ rotation).flatten(1)
+
+
+def polar_factor(matrices: Tensor, iterations: int = 16) -> Tensor:
+    """The orthonormal factor ``U V^T`` of ``(B, K, 3)`` matrices ``U S V^T`` (their nearest
+    matrices with orthonormal columns) by Newton-Schulz iterations, whose gradients stay finite
+    where singular values coincide (unlike SVD's). Every iteration commutes with rotations,
+    ``polar_factor(A R) = polar_factor(A) R``, converged or not. Singular values below about
+    ``1.5 ** -iterations`` of the largest are not lifted to 1 (a rank-deficient input)."""
+    # sum of squared singular values 2.9 < 3: every one below sqrt(3), where the iteration converges
+    x = matrices * (2.9**0.5 / matrices.flatten(1).norm(dim=-1).clamp_min(1e-12))[:, None, None]
+    identity = torch.eye(matrices.shape[-1], dtype=matrices.dtype, device=matrices.device)
+    for _ in range(iterations):
+        x = x @ (1.5 * identity - 0.5 * x.transpose(-1, -2) @ x)
+    return x

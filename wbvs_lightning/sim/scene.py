@@ -26,7 +26,14 @@ _PARKED = [100.0, 100.0, -100.0]  # where unused objects and occluders wait, out
 
 @dataclass(frozen=True)
 class RenderConfig:
-    """How views are rendered. Everything here changes the images, so it keys the view bank."""
+    """How views are rendered. Everything here changes the images, so it keys the view bank.
+
+    ``lights`` (with ``randomize_lighting``): 0 lights every view by a fresh random light, so
+    the two views of a pair are lit differently; ``N >= 1`` lights each object's bank views by
+    ``N`` random lights (view ``i`` by light ``i mod N``) and draws a pair's two views under one
+    of them, as a servo's current and target images share their scene's light (online: each
+    pair's views share one fresh light). Shading then tells the camera's motion as well.
+    """
 
     image_size: int = 64
     supersample: int = 2
@@ -37,6 +44,7 @@ class RenderConfig:
     max_occluders: int = 2
     occluder_probability: float = 0.5
     randomize_lighting: bool = True
+    lights: int = 0
     background: Literal["random", "black"] = "random"
     min_mask_fraction: float = 0.01
     allow_truncation: bool = False
@@ -52,6 +60,7 @@ class RenderConfig:
             "min_elevation_deg": 0.0 <= self.min_elevation_deg < 90.0,
             "max_occluders": 0 <= self.max_occluders <= len(_OCCLUDER_SHAPES),
             "occluder_probability": 0.0 <= self.occluder_probability <= 1.0,
+            "lights": self.lights >= 0,
             "background": self.background in ("random", "black"),
             "min_mask_fraction": 0.0 < self.min_mask_fraction < 1.0,
         }
@@ -62,6 +71,7 @@ class RenderConfig:
             "radius_range": "metres with 0.05 <= min <= max <= 10",
             "max_occluders": f"0..{len(_OCCLUDER_SHAPES)}",
             "background": "'random' or 'black'",
+            "lights": "0 (a light per view) or the number of lights per object",
         }
         for key, ok in checks.items():
             if not ok:
@@ -69,6 +79,11 @@ class RenderConfig:
                 raise ValueError(
                     f"render.{key}={value!r} is invalid: {hints.get(key, 'see RenderConfig')}"
                 )
+
+    @property
+    def shared_lights(self) -> int:
+        """How many lights the pairs of an object's views are kept under (0: any two views)."""
+        return self.lights if self.randomize_lighting else 0
 
     @property
     def render_size(self) -> int:
@@ -88,6 +103,16 @@ class RenderConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class Light:
+    """A random scene light: ambient and directional RGB, and the direction the directional
+    light shines along, ``(3,)`` in the object's frame."""
+
+    ambient: np.ndarray
+    color: np.ndarray
+    direction: np.ndarray
 
 
 @dataclass
@@ -226,9 +251,16 @@ class ObjectRenderer:
         return self._scene
 
     # -- rendering ---------------------------------------------------------------------------
-    def render(self, object_index: int, T_world_cam: np.ndarray, rng: np.random.Generator) -> View:
-        """Render ``object_index`` from the OpenCV pose ``T_world_cam`` (object frame = world);
-        light, background and occluders are drawn from ``rng``."""
+    def render(
+        self,
+        object_index: int,
+        T_world_cam: np.ndarray,
+        rng: np.random.Generator,
+        light: Light | None = None,
+    ) -> View:
+        """Render ``object_index`` from the OpenCV pose ``T_world_cam`` (object frame = world)
+        under ``light`` (``None``: one drawn from ``rng``); background and occluders are drawn
+        from ``rng``."""
         import sapien
 
         scene = self.scene
@@ -237,7 +269,9 @@ class ObjectRenderer:
                 self._object_entities[self._active].set_pose(sapien.Pose(_PARKED))
             self._object_entities[object_index].set_pose(sapien.Pose())
             self._active = object_index
-        self._randomize_light(rng)
+        light = self.draw_light(rng) if light is None else light
+        if light is not None:
+            self._set_light(light)
         self._place_occluders(object_index, T_world_cam, rng)
         self._camera.entity.set_pose(opencv_to_sapien_pose(T_world_cam))
         scene.update_render()
@@ -247,12 +281,18 @@ class ObjectRenderer:
         rgb[background] = self._background(rng)[background]
         return View(rgb, mask, depth, np.asarray(T_world_cam, dtype=np.float32))
 
-    def sample_view(self, object_index: int, rng: np.random.Generator, max_tries: int = 50) -> View:
+    def sample_view(
+        self,
+        object_index: int,
+        rng: np.random.Generator,
+        max_tries: int = 50,
+        light: Light | None = None,
+    ) -> View:
         """Render a random view that shows enough of the object (and, unless truncation is
         allowed, none of it cut by the border); resamples the pose otherwise."""
         for _ in range(max_tries):
             pose = self.sample_pose(object_index, rng)
-            view = self.render(object_index, pose, rng)
+            view = self.render(object_index, pose, rng, light)
             if self.accepts(view):
                 return view
         raise RuntimeError(
@@ -300,20 +340,24 @@ class ObjectRenderer:
             return True
         return not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
-    def _randomize_light(self, rng: np.random.Generator) -> None:
+    def draw_light(self, rng: np.random.Generator) -> Light | None:
+        """A random light (``None``, the fixed one, without ``randomize_lighting``)."""
         if not self.config.randomize_lighting:
-            return
-        import sapien
-
+            return None
         ambient = rng.uniform(0.15, 0.45) * rng.uniform(0.85, 1.15, size=3)
-        self._scene.set_ambient_light(ambient.tolist())
         direction = -sample_hemisphere(1, torch.Generator().manual_seed(int(rng.integers(2**62))))[
             0
         ]
         color = rng.uniform(0.4, 1.1) * rng.uniform(0.85, 1.15, size=3)
-        self._light.set_color(color.tolist())
+        return Light(ambient, color, direction.numpy().astype(np.float64))
+
+    def _set_light(self, light: Light) -> None:
+        import sapien
+
+        self._scene.set_ambient_light(light.ambient.tolist())
+        self._light.set_color(light.color.tolist())
         # a directional light shines along its entity's +x axis
-        forward = direction.numpy().astype(np.float64)
+        forward = light.direction
         left = np.cross([0.0, 0.0, 1.0], forward)
         left = left / max(np.linalg.norm(left), 1e-9)
         up = np.cross(forward, left)
