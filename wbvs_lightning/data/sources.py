@@ -285,13 +285,6 @@ class ViewBank:
         poses = self.arrays[object_index]["T_world_cam"]
         return draw_pair_indices(poses, config, rng, self.render_config.shared_lights)
 
-    def draw_pair(
-        self, object_index: int, config: PairConfig, rng: np.random.Generator
-    ) -> tuple[View, View]:
-        """The two views of ``draw_pair_indices``."""
-        source, target = self.draw_pair_indices(object_index, config, rng)
-        return self.view(object_index, source), self.view(object_index, target)
-
     def light_of(self, view_index: int) -> int:
         """Which of the object's ``render.lights`` lit the view (-1: a light of its own)."""
         lights = self.render_config.shared_lights

@@ -93,8 +93,6 @@ def twist_to_transform(twist: Tensor) -> Tensor:
 def transform_to_twist(transform: Tensor) -> Tensor:
     """SE(3) logarithm, the inverse of ``twist_to_transform`` for rotation angles below pi:
     ``(..., 4, 4)`` to ``(..., 6)`` twists ``[v, w]``."""
-    from .rotations import matrix_to_axis_angle
-
     w = matrix_to_axis_angle(transform[..., :3, :3])
     a, b = _left_jacobian_terms(w.norm(dim=-1))
     skew = _skew(w)
