@@ -1,4 +1,5 @@
 import math
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -124,3 +125,26 @@ def test_batch_pairs_stay_under_one_light_where_pairs_share_lights():
     # other of the object's 8 (2 x 7 from them, 6 x 2 to them); object 1: its own pair (2)
     assert len(src) == 12 + 2 + (2 * 7 + 6 * 2) + 2
     assert ((lights[src] == lights[tar]) | (lights[src] < 0) | (lights[tar] < 0)).all()
+
+
+def _schedule(module: EquivariantModule, total_steps: int) -> list[float]:
+    """The rate factor of each step of a fit of ``total_steps`` steps."""
+    module._trainer = SimpleNamespace(estimated_stepping_batches=total_steps)
+    scheduler = module.configure_optimizers()["lr_scheduler"]["scheduler"]
+    return [scheduler.lr_lambdas[0](step) for step in range(total_steps)]
+
+
+def test_warmup_stable_decay_schedule():
+    extractor = FeatureExtractor(feature_dim=6, hidden_dim=8)
+    cosine = _schedule(EquivariantModule(extractor, warmup_steps=10), 110)
+    assert cosine[9] == pytest.approx(1.0) and cosine[10] == pytest.approx(1.0)
+    assert cosine[60] == pytest.approx(0.5, abs=1e-6)  # halfway through the 100 decay steps
+    assert all(a >= b for a, b in zip(cosine[10:], cosine[11:], strict=False))
+    stable = _schedule(EquivariantModule(extractor, warmup_steps=10, cosine_fraction=0.4), 110)
+    assert stable[:10] == pytest.approx(cosine[:10])  # the same warm-up
+    assert stable[10:70] == pytest.approx([1.0] * 60)  # constant for the first 60 % after it
+    assert stable[90] == pytest.approx(0.5, abs=1e-6)  # then a cosine over the last 40 steps
+    assert stable[109] < 0.01
+    assert all(s >= c - 1e-9 for s, c in zip(stable, cosine, strict=True))
+    with pytest.raises(ValueError, match="model.cosine_fraction"):
+        EquivariantModule(extractor, cosine_fraction=0.0)

@@ -30,6 +30,9 @@ class RelativePoseModule(L.LightningModule):
     Args:
         optimizer: optimiser class and its arguments (``class_path``/``init_args``).
         lr_schedule: linear warm-up over ``warmup_steps``, then constant or cosine to 0.
+        cosine_fraction: with ``cosine``, the share of the steps after warm-up that the cosine
+            spans, at the end; the rate is constant before it (1: cosine from the warm-up on;
+            below 1: a warm-up / stable / decay schedule that keeps the rate high for longer).
         image_size, centred: the data settings the model is trained for (linked from
             ``data.render.image_size`` and ``data.pair.centering`` by the CLI; checked).
         max_loss: a training loss above this (or NaN) stops the run.
@@ -40,6 +43,7 @@ class RelativePoseModule(L.LightningModule):
         optimizer: OptimizerCallable = torch.optim.AdamW,
         lr_schedule: Literal["constant", "cosine"] = "cosine",
         warmup_steps: int = 100,
+        cosine_fraction: float = 1.0,
         image_size: int = 64,
         centred: bool = True,
         max_loss: float = 1e4,
@@ -47,6 +51,9 @@ class RelativePoseModule(L.LightningModule):
         super().__init__()
         if lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"model.lr_schedule={lr_schedule!r} must be 'constant' or 'cosine'")
+        if not 0 < cosine_fraction <= 1:
+            raise ValueError(f"model.cosine_fraction={cosine_fraction!r} must lie in (0, 1]")
+        self.cosine_fraction = cosine_fraction
         self.optimizer_factory = optimizer
         self.lr_schedule = lr_schedule
         self.warmup_steps = warmup_steps
@@ -206,7 +213,10 @@ class RelativePoseModule(L.LightningModule):
                 return (step + 1) / warmup
             if not cosine:
                 return 1.0
-            progress = (step - warmup) / max(1, total - warmup)
+            decay = max(1, round(self.cosine_fraction * (total - warmup)))
+            progress = (step - (total - decay)) / decay
+            if progress <= 0:
+                return 1.0
             return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
