@@ -52,7 +52,11 @@ class RelativePoseModule(L.LightningModule):
         if lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"model.lr_schedule={lr_schedule!r} must be 'constant' or 'cosine'")
         if not 0 < cosine_fraction <= 1:
-            raise ValueError(f"model.cosine_fraction={cosine_fraction!r} must lie in (0, 1]")
+            raise ValueError(
+                f"model.cosine_fraction={cosine_fraction!r} must lie in (0, 1] "
+                "(1: a cosine from the warm-up on; 0.4: the rate held, then a cosine over the "
+                "last 40 %)"
+            )
         self.cosine_fraction = cosine_fraction
         self.optimizer_factory = optimizer
         self.lr_schedule = lr_schedule
