@@ -211,17 +211,14 @@ class RelativePoseModule(L.LightningModule):
         total = max(1, int(self.trainer.estimated_stepping_batches))
         warmup = min(self.warmup_steps, total // 2)
         cosine = self.lr_schedule == "cosine"
+        decay = max(1, round(self.cosine_fraction * (total - warmup)))
 
         def factor(step: int) -> float:
             if step < warmup:
                 return (step + 1) / warmup
-            if not cosine:
+            if not cosine or step < total - decay:
                 return 1.0
-            decay = max(1, round(self.cosine_fraction * (total - warmup)))
-            progress = (step - (total - decay)) / decay
-            if progress <= 0:
-                return 1.0
-            return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - (total - decay)) / decay)))
 
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
         return {
