@@ -1,4 +1,4 @@
-# python -m wbvs_lightning sweep sweeps/lambda.yaml -c sweeps/quick.yaml --set seed_everything=0
+# python -m wbvs_lightning sweep sweeps/lambda.yaml --add_config sweeps/quick.yaml --set seed_everything=0
 # The CPU ablation scale appended to every point of a sweep: 150 steps, one validation at the
 # end on 192 pairs, no servo evaluation during training (run the servo benchmark afterwards).
 trainer:

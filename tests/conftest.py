@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
+from wbvs_lightning.recipe import RenderConfig
 from wbvs_lightning.sim.assets import load_objects
-from wbvs_lightning.sim.scene import ObjectRenderer, RenderConfig
+from wbvs_lightning.sim.scene import ObjectRenderer
 
 TEST_OBJECTS = ["003_cracker_box", "006_mustard_bottle", "009_gelatin_box"]
 

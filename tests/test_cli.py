@@ -1,6 +1,7 @@
 """LightningCLI: every sweep instantiates, short fits of both modules, resume, divergence, DDP."""
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +12,9 @@ import yaml
 from lightning.pytorch.callbacks import Callback
 
 from wbvs_lightning.cli import lightning_cli
+from wbvs_lightning.experiments.tools import TOOLS
 from wbvs_lightning.models import AbsolutePoseModule, DivergenceError, EquivariantModule, RPRModule
+from wbvs_lightning.recipe import InputRecipe
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
@@ -33,8 +36,7 @@ def test_every_sweep_instantiates(sweep, tmp_path):
     configs = ["-c", MAIN] + ([] if sweep is None else ["-c", str(sweep)])
     cpu = ["--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.precision=32-true"]
     cli = lightning_cli(configs + cpu + run_args(tmp_path), run=False)
-    assert cli.model.image_size == cli.datamodule.image_size  # linked, not copied
-    assert cli.model.centred == cli.datamodule.pair.centering
+    assert cli.model.recipe == cli.datamodule.recipe  # linked, not copied
     first_comment = (sweep or Path(MAIN)).read_text().splitlines()[0]
     assert first_comment.startswith(
         (
@@ -65,7 +67,7 @@ def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
     saved = yaml.safe_load((run / "config.yaml").read_text())
     assert saved["data"]["render"]["image_size"] == 32  # the resolved config of the run
     hparams = yaml.safe_load((run / "hparams.yaml").read_text())
-    assert hparams["image_size"] == 32 and hparams["centred"] is True  # linked into the model
+    assert hparams["recipe"]["image_size"] == 32 and hparams["recipe"]["centering"] is True
     assert {"best.ckpt", "last.ckpt"} <= {p.name for p in (run / "checkpoints").iterdir()}
     metrics = (run / "metrics.csv").read_text().splitlines()[0].split(",")
     assert {
@@ -90,7 +92,10 @@ def test_fit_learns_on_a_fixed_batch():
     torch.manual_seed(0)
     from wbvs_lightning.nets import FeatureExtractor
 
-    model = EquivariantModule(FeatureExtractor(feature_dim=12, hidden_dim=32), image_size=32)
+    model = EquivariantModule(
+        FeatureExtractor(feature_dim=12, hidden_dim=32),
+        recipe=InputRecipe(32, 1, 45.0, True, 0.7, True),
+    )
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     batch = {
         "image_src": torch.rand(8, 3, 32, 32),
@@ -139,7 +144,7 @@ class PoisonWeights(Callback):
 
 
 def test_divergence_stops_with_a_message_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
-    from wbvs_lightning.configs import WBVSCLI
+    from wbvs_lightning.experiments.lightning import WBVSCLI
 
     original = WBVSCLI.instantiate_trainer
 
@@ -261,31 +266,39 @@ def test_seed_everything_changes_the_model_and_data_seed_the_data(tmp_path):
     assert not torch.equal(pair["image_src"], other_pair["image_src"])
 
 
-@pytest.mark.parametrize(
-    "tool, module, function",
-    [
-        ("preview", "wbvs_lightning.data.preview", "save_contact_sheet"),
-        ("export-views", "wbvs_lightning.data.folders", "export_views"),
-    ],
-)
-def test_a_tools_defaults_are_its_functions(tool, module, function, monkeypatch, tmp_path):
-    import functools
-    import importlib
+@pytest.mark.parametrize("tool", list(TOOLS))
+def test_a_tools_options_are_its_signature(tool, capsys):
+    """``--print_config`` shows every parameter of the tool's function with its default, and
+    nothing else: the signature is the one place a tool's options are set."""
+    import dataclasses
     import inspect
 
-    from wbvs_lightning.cli import main
+    from wbvs_lightning.cli import main, tool_parser
 
-    target = importlib.import_module(module)
-    original = getattr(target, function)
-    signature = inspect.signature(original)
-    calls = []
-    recorder = functools.wraps(original)(lambda *args: calls.append(args) or [])
-    monkeypatch.setattr(target, function, recorder)
-    main([tool, "--out", str(tmp_path / "out")])
-    bound = signature.bind(*calls[0]).arguments
-    for name, parameter in signature.parameters.items():
-        if parameter.default is not inspect.Parameter.empty and name in bound:
-            assert bound[name] == parameter.default, name
+    parameters = inspect.signature(TOOLS[tool]).parameters
+    required = {
+        name: ["a"] if "list" in str(p.annotation) else "a"
+        for name, p in parameters.items()
+        if p.default is inspect.Parameter.empty
+    }
+    argv = [f"--{name}={json.dumps(value)}" for name, value in required.items()]
+    positional = [p for p in tool_parser(tool)._actions if not p.option_strings]
+    argv = [a for a in argv if a.split("=")[0][2:] not in {p.dest for p in positional}]
+    argv += [v for p in positional for v in (["a"] if p.dest in required else [])]
+    with pytest.raises(SystemExit) as exit_info:
+        main([tool, *argv, "--print_config"])
+    assert exit_info.value.code == 0
+    printed = yaml.safe_load(capsys.readouterr().out)
+    assert set(printed) == set(parameters)
+    for name, parameter in parameters.items():
+        default = parameter.default
+        if default is inspect.Parameter.empty:
+            continue
+        if dataclasses.is_dataclass(default):
+            default = json.loads(json.dumps(dataclasses.asdict(default)))
+        elif isinstance(default, tuple | Path):
+            default = list(default) if isinstance(default, tuple) else str(default)
+        assert printed[name] == default, name
 
 
 @pytest.mark.slow

@@ -161,7 +161,7 @@ CASES = {
     "episodes with an unknown scene key": (servo_oracle("{scene_key}"), "['zoom']"),
     "episodes with unreachable joints": (servo_oracle("{far_joints}"), "outside the joint limits"),
     "servo with a loop setting out of range": (
-        ["servo", "--controller", "oracle", "--min-progress", "1.5"],
+        ["servo", "--controller", "oracle", "--loop.min_progress", "1.5"],
         "min_progress=1.5 must lie in (0, 1]",
     ),
     "sweep with an empty grid": (["sweep", "{empty_grid}"], "sweep.grid is empty"),

@@ -8,8 +8,8 @@ import yaml
 
 from tests.test_cli import MAIN, ROOT, TINY, fit, run_args
 from wbvs_lightning.cli import lightning_cli
-from wbvs_lightning.data.recipe import InputRecipe, RecipeError
 from wbvs_lightning.models import EquivariantModule, RPRModule
+from wbvs_lightning.recipe import InputRecipe, RecipeError
 from wbvs_lightning.runs import RunError, load_run
 
 
@@ -45,6 +45,22 @@ def test_a_checkpoint_of_an_older_version_uses_its_run_config(trained, tmp_path)
         load_run(legacy / "checkpoints" / "best.ckpt")
     shutil.copy(run / "config.yaml", legacy / "config.yaml")
     assert load_run(legacy / "checkpoints" / "best.ckpt").model.extractor.feature_dim == 12
+
+
+def test_a_checkpoint_from_before_the_one_recipe_loads_with_its_datas_recipe(trained, tmp_path):
+    """Models once kept ``image_size`` and ``centred`` for their recipe; such a checkpoint
+    loads with the recipe of its data's render and pair settings, and the same weights."""
+    _, run = trained
+    state = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    saved = state["hyper_parameters"]
+    recipe = saved.pop("recipe")
+    saved |= {"image_size": recipe["image_size"], "centred": recipe["centering"]}
+    old = tmp_path / "old.ckpt"
+    torch.save(state, old)
+    loaded = load_run(old)
+    assert loaded.model.recipe == InputRecipe(32, 1, 45.0, True, 0.6, True) == loaded.recipe
+    for key, value in loaded.model.state_dict().items():
+        assert torch.equal(value, state["state_dict"][key]), key
 
 
 def test_missing_truncated_and_foreign_checkpoints_are_refused(trained, tmp_path):

@@ -13,10 +13,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .data.pairs import PairConfig, prepare_views
+from .data.pairs import prepare_views
 from .geometry import centred_pose_to_transform, intrinsics_from_fov, pose7_to_transform
 from .models import RelativePoseModule
-from .sim.scene import RenderConfig
+from .recipe import PairConfig, RenderConfig
+from .runs import load_run
 
 Array = np.ndarray | Tensor
 
@@ -219,7 +220,6 @@ def _like(transform: Tensor, images: Array) -> Array:
 
 def load(checkpoint: str | Path) -> PoseEstimator:
     """The model of a ``fit`` checkpoint as a ``PoseEstimator`` (on the CPU; ``.to("cuda")``)."""
-    from .runs import load_run
 
     run = load_run(checkpoint)
     return PoseEstimator(run.model, run.render, run.pair)

@@ -1,16 +1,16 @@
 """Finished fit runs: a checkpoint rebuilt from the checkpoint file alone (its nets, its weights
 and the data settings it was trained with), for the servo benchmark, the sweeps and notebooks."""
 
-from dataclasses import dataclass
+import io
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 import yaml
 
-from .data.pairs import PairConfig
-from .data.recipe import InputRecipe
 from .models import AbsolutePoseModule, EquivariantModule, RelativePoseModule, RPRModule
-from .sim.scene import RenderConfig
+from .models.base import checkpoint_recipe
+from .recipe import InputRecipe, PairConfig, RenderConfig
 
 # init arguments of the LightningModules that are nets (saved as class_path/init_args)
 NET_ARGUMENTS = ("extractor", "transformer", "regressor")
@@ -76,10 +76,16 @@ def load_run(checkpoint: str | Path) -> TrainedRun:
             f"{checkpoint} holds a {saved['_class_path']}, not one of {', '.join(MODULES)}"
         )
     nets = {} if "extractor" in saved else _legacy_nets(checkpoint)
+    source: Path | io.BytesIO = checkpoint
+    if "recipe" not in saved:  # saved before models kept one recipe for image_size and centred
+        for key in ("image_size", "centred"):
+            saved.pop(key, None)
+        saved["recipe"] = asdict(checkpoint_recipe(state))
+        source = io.BytesIO()
+        torch.save(state, source)
+        source.seek(0)
     try:
-        model = module.load_from_checkpoint(
-            checkpoint, map_location="cpu", weights_only=True, **nets
-        )
+        model = module.load_from_checkpoint(source, map_location="cpu", weights_only=True, **nets)
     except (ValueError, RuntimeError, TypeError, KeyError) as error:
         raise RunError(f"{checkpoint} cannot be rebuilt as a model ({error})") from None
     render = RenderConfig(**data["render"])

@@ -1,4 +1,4 @@
-# python -m wbvs_lightning bench-train -c sweeps/centering.yaml --variants sweeps/bench/train_speed.yaml --steps 10 --data.views_per_object=64 --data.eval_views_per_object=8 --data.cache_dir=runs/cache_bench
+# python -m wbvs_lightning bench-train --variants sweeps/bench/train_speed.yaml --steps 10 -- -c sweeps/centering.yaml --data.views_per_object=64 --data.eval_views_per_object=8 --data.cache_dir=runs/cache_bench
 # Training speed side by side, each variant in its own process on the main job's settings:
 # the previous default (ResNet18 at 64 px, eager, 2 threads) first, then what was tried against
 # it; the last row is the main job itself (MobileNetV3-small, channels_last, 128 px).

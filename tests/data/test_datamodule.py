@@ -6,8 +6,8 @@ import torch
 
 from wbvs_lightning.data import PairConfig, PairDataModule, ViewBank
 from wbvs_lightning.data import sources as sources_module
+from wbvs_lightning.recipe import RenderConfig
 from wbvs_lightning.sim.assets import AssetError
-from wbvs_lightning.sim.scene import RenderConfig
 
 OBJECTS = ["003_cracker_box", "009_gelatin_box"]
 TINY = RenderConfig(image_size=32)

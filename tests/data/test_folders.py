@@ -9,7 +9,6 @@ from PIL import Image
 
 from tests.test_cli import MAIN, TINY, run_args
 from wbvs_lightning.cli import main
-from wbvs_lightning.configs import lightning_cli
 from wbvs_lightning.data import PairConfig
 from wbvs_lightning.data.folders import (
     FolderSource,
@@ -18,8 +17,9 @@ from wbvs_lightning.data.folders import (
     split_views,
 )
 from wbvs_lightning.data.sources import ViewBank
+from wbvs_lightning.experiments.lightning import lightning_cli
+from wbvs_lightning.recipe import RenderConfig
 from wbvs_lightning.sim.assets import load_objects
-from wbvs_lightning.sim.scene import RenderConfig
 
 OBJECTS = ["003_cracker_box", "009_gelatin_box"]
 RENDER = RenderConfig(image_size=32, supersample=1)

@@ -1,5 +1,7 @@
 """The absolute-pose baseline: p composed from two absolute estimates, and it learns labels."""
 
+import dataclasses
+
 import torch
 
 from wbvs_lightning.geometry import (
@@ -11,10 +13,13 @@ from wbvs_lightning.geometry import (
 )
 from wbvs_lightning.models import AbsolutePoseModule
 from wbvs_lightning.nets import FeatureExtractor
+from wbvs_lightning.recipe import InputRecipe
 
 
 def test_relative_pose_is_composed_from_the_two_absolute_ones():
-    module = AbsolutePoseModule(FeatureExtractor(feature_dim=9), centred=False).double()
+    module = AbsolutePoseModule(
+        FeatureExtractor(feature_dim=9), recipe=InputRecipe(64, 2, 45.0, False, 0.5, False)
+    ).double()
     g = torch.Generator().manual_seed(0)
     T = [
         rotation_translation_to_transform(
@@ -24,7 +29,7 @@ def test_relative_pose_is_composed_from_the_two_absolute_ones():
     ]
     pose = module.pose_from_features(transform_to_pose7(T[0]), transform_to_pose7(T[1]))
     torch.testing.assert_close(pose, transform_to_pose7(poses_to_relative(*T)), atol=1e-6, rtol=0)
-    module.centred = True  # centred views: rotation only
+    module.recipe = dataclasses.replace(module.recipe, centering=True)  # rotation only
     centred = module.pose_from_features(transform_to_pose7(T[0]), transform_to_pose7(T[1]))
     assert torch.equal(centred[:, :3], torch.zeros(5, 3, dtype=torch.float64))
     torch.testing.assert_close(centred[:, 3:], pose[:, 3:], atol=1e-9, rtol=0)
@@ -32,7 +37,10 @@ def test_relative_pose_is_composed_from_the_two_absolute_ones():
 
 def test_it_fits_the_labels_of_a_fixed_batch():
     torch.manual_seed(0)
-    module = AbsolutePoseModule(FeatureExtractor(feature_dim=12, hidden_dim=32), image_size=32)
+    module = AbsolutePoseModule(
+        FeatureExtractor(feature_dim=12, hidden_dim=32),
+        recipe=InputRecipe(32, 2, 45.0, True, 0.5, False),
+    )
     module.log_dict = lambda *args, **kwargs: None
     module.check_loss = lambda loss: None
     labels = rotation_translation_to_transform(random_rotation(8), torch.zeros(8, 3))

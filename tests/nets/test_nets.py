@@ -13,11 +13,11 @@ from wbvs_lightning.geometry import (
 )
 from wbvs_lightning.inference import procrustes
 from wbvs_lightning.nets import (
-    BACKBONES,
     FeatureExtractor,
     GroupTransformer,
     MLPTransformer,
     RelativePoseRegressor,
+    backbones,
 )
 from wbvs_lightning.nets.transformer import polar_factor
 
@@ -37,7 +37,19 @@ def test_extractor_shapes_and_errors():
         FeatureExtractor(backbone="vgg")
 
 
-@pytest.mark.parametrize("backbone", sorted(BACKBONES))
+# the trunks the sweeps use, and one of each other head kind (a classifier Sequential, a ViT)
+TRUNKS = ["resnet18", "mobilenet_v3_small", "mobilenet_v3_large", "shufflenet_v2_x1_0"]
+TRUNKS += ["efficientnet_b0", "regnet_y_400mf"]
+
+
+def test_the_backbones_are_torchvisions_registry():
+    assert set(TRUNKS) <= set(backbones())
+    widths = {"resnet18": 512, "mobilenet_v3_small": 576, "shufflenet_v2_x1_0": 1024}
+    for name, width in widths.items():
+        assert FeatureExtractor(feature_dim=9, backbone=name).mlp[0].in_features == width
+
+
+@pytest.mark.parametrize("backbone", TRUNKS)
 def test_every_backbone_gives_features_and_channels_last_changes_nothing(backbone):
     torch.manual_seed(0)
     plain = FeatureExtractor(feature_dim=9, backbone=backbone).eval()

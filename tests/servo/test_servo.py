@@ -4,7 +4,9 @@ import math
 import numpy as np
 import pytest
 import torch
+import yaml
 
+from wbvs_lightning.experiments.servo_run import save_episodes
 from wbvs_lightning.geometry import sample_poses_near
 from wbvs_lightning.servo.controllers import (
     Command,
@@ -18,7 +20,6 @@ from wbvs_lightning.servo.episodes import (
     EpisodeError,
     generate_episodes,
     load_episodes,
-    save_episodes,
 )
 from wbvs_lightning.servo.fine import FineStage
 from wbvs_lightning.servo.loop import LoopConfig, reach, run_episode
@@ -151,8 +152,8 @@ def test_controller_checks():
 
 
 def test_servo_run_resumes_and_reports(tmp_path, episodes):
-    from wbvs_lightning.reports.servo import compare_runs, read_results
-    from wbvs_lightning.servo.run import run_benchmark
+    from wbvs_lightning.experiments.reports.servo import compare_runs, read_results
+    from wbvs_lightning.experiments.servo_run import run_benchmark
 
     path = tmp_path / "episodes.json"
     save_episodes(path, episodes, RobotSceneConfig(image_size=48))
@@ -309,7 +310,7 @@ class SlabWorkspace:
         poses = np.asarray(T_base_cam, dtype=np.float64)
         return poses.reshape(len(poses), -1), np.array([self.reachable(p) for p in poses])
 
-    def camera_pose_of(self, q):
+    def camera_pose(self, q):
         return np.asarray(q, dtype=np.float64).reshape(4, 4)
 
 
@@ -371,8 +372,8 @@ def test_episode_files_with_duplicate_ids_or_unknown_scene_keys_are_refused(epis
 
 
 def test_servo_folder_refuses_another_identity_and_resumes_a_truncated_csv(tmp_path, episodes):
-    from wbvs_lightning.reports.servo import read_results
-    from wbvs_lightning.servo.run import ServoRunError, run_benchmark
+    from wbvs_lightning.experiments.reports.servo import read_results
+    from wbvs_lightning.experiments.servo_run import ServoRunError, run_benchmark
 
     path = tmp_path / "episodes.json"
     save_episodes(path, episodes, RobotSceneConfig(image_size=48))
@@ -383,7 +384,7 @@ def test_servo_folder_refuses_another_identity_and_resumes_a_truncated_csv(tmp_p
     with pytest.raises(ServoRunError, match=r"holds another run \(loop: "):
         run_benchmark("oracle", path, out, loop=LoopConfig(max_steps=3), progress=False)
     with pytest.raises(ServoRunError, match=r"holds another run \(camera: "):
-        run_benchmark("oracle", path, out, image_size=64, progress=False)
+        run_benchmark("oracle", path, out, wrist_image_size=64, progress=False)
     # a killed run: the last row half written
     text = (out / "episodes.csv").read_text()
     (out / "episodes.csv").write_text(text[: text.rindex("\n", 0, len(text) - 1) + 12])
@@ -393,8 +394,30 @@ def test_servo_folder_refuses_another_identity_and_resumes_a_truncated_csv(tmp_p
     assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
 
 
+def test_servo_print_config_is_a_config_that_reruns_the_same_identity(tmp_path, episodes, capsys):
+    from wbvs_lightning.cli import main
+    from wbvs_lightning.experiments.reports.servo import read_results
+
+    path = tmp_path / "episodes.json"
+    save_episodes(path, episodes, RobotSceneConfig(image_size=48))
+    out = tmp_path / "run"
+    options = ["servo", "--controller", "oracle", "--episodes", str(path), "--out", str(out)]
+    with pytest.raises(SystemExit) as exit_info:
+        main([*options, "--loop.max-steps", "4", "--print_config"])
+    assert exit_info.value.code == 0
+    config = tmp_path / "servo.yaml"
+    config.write_text(capsys.readouterr().out)
+    assert yaml.safe_load(config.read_text())["loop"]["max_steps"] == 4
+    main(["servo", "--config", str(config)])
+    identity = (out / "identity.json").read_text()
+    assert json.loads(identity)["loop"]["max_steps"] == 4
+    main(["servo", "--config", str(config)])  # the same identity: resumes, nothing doubled
+    assert (out / "identity.json").read_text() == identity
+    assert sorted(r["episode_id"] for r in read_results(out / "episodes.csv")) == [0, 1, 2]
+
+
 def test_default_servo_folder_names_the_checkpoints_run():
-    from wbvs_lightning.servo.run import default_out
+    from wbvs_lightning.experiments.servo_run import default_out
 
     first = default_out("ours", "ycb6.json", "runs/group/version_0/checkpoints/best.ckpt")
     second = default_out("ours", "ycb6.json", "runs/default_group/version_0/checkpoints/best.ckpt")
@@ -403,7 +426,7 @@ def test_default_servo_folder_names_the_checkpoints_run():
 
 
 def test_summary_reports_every_metric(tmp_path, episodes):
-    from wbvs_lightning.servo.run import run_benchmark
+    from wbvs_lightning.experiments.servo_run import run_benchmark
 
     path = tmp_path / "episodes.json"
     save_episodes(path, episodes, RobotSceneConfig(image_size=48))
@@ -449,7 +472,7 @@ class ScriptedFine(FineStage):
 
 
 def test_hybrid_hands_over_on_a_small_or_stalled_move_and_falls_back_when_blind():
-    from wbvs_lightning.sim.scene import View
+    from wbvs_lightning.recipe import View
 
     blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
     current, target = (
@@ -493,7 +516,7 @@ def test_servo_tool_errors_are_one_line_with_exit_status_2(tmp_path, capsys):
     cases = [
         (["--controller", "ours"], "controller ours needs --ckpt"),
         (["--controller", "oracle", "--episodes", str(tmp_path / "none.json")], "not found"),
-        (["--controller", "oracle", "--max-steps", "0"], "max_steps=0 must be >= 1"),
+        (["--controller", "oracle", "--loop.max_steps", "0"], "max_steps=0 must be >= 1"),
     ]
     for arguments, message in cases:
         with pytest.raises(SystemExit) as stopped:
@@ -541,7 +564,7 @@ def test_a_custom_mesh_gets_episodes_and_is_servoed(tmp_path, capsys):
     """A textured trimesh box saved as .glb: make-episodes, then the servo benchmark on it."""
     from tests.meshes import textured_box
     from wbvs_lightning.cli import main
-    from wbvs_lightning.servo.run import run_benchmark
+    from wbvs_lightning.experiments.servo_run import run_benchmark
 
     mesh = textured_box(tmp_path / "meshes" / "my_box.glb")
     path = tmp_path / "box_episodes.json"
@@ -549,7 +572,12 @@ def test_a_custom_mesh_gets_episodes_and_is_servoed(tmp_path, capsys):
     episodes, _ = load_episodes(path, None)
     assert [e.object_id for e in episodes] == [str(mesh.resolve())] * 2
     summary = run_benchmark(
-        "oracle", path, tmp_path / "servo", asset_root="/nowhere", image_size=64, progress=False
+        "oracle",
+        path,
+        tmp_path / "servo",
+        asset_root="/nowhere",
+        wrist_image_size=64,
+        progress=False,
     )
     assert summary["overall"]["episodes"] == 2 and summary["overall"]["pcs_0.01"] == 1.0
     assert (tmp_path / "servo" / "trajectories" / "episode_000.png").is_file()

@@ -149,10 +149,10 @@ def test_batched_kinematics_match_the_single_ones_and_restarts_reach_far_poses(k
         single_hand, single_jacobian = kinematics.hand_pose_and_jacobian(one)
         assert np.abs(single_hand - hand).max() < 1e-12
         assert np.abs(single_jacobian - jacobian).max() < 1e-12
-    targets = kinematics.camera_pose_of(q)
+    targets = kinematics.camera_pose(q)
     solutions, reached = kinematics.solve_camera_restarting(targets, np.array(HOME_Q))
     assert reached.all()
-    assert np.abs(kinematics.camera_pose_of(solutions) - targets).max() < 2e-3
+    assert np.abs(kinematics.camera_pose(solutions) - targets).max() < 2e-3
     assert kinematics.within_limits(torch.from_numpy(solutions)).all()
     local, local_reached = kinematics.solve_camera_local(targets, np.array(HOME_Q))
     assert local.shape == (6, 7) and local_reached.shape == (6,)

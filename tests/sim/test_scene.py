@@ -10,7 +10,8 @@ from wbvs_lightning.geometry import (
     transform_invert,
     transform_points,
 )
-from wbvs_lightning.sim.scene import ObjectRenderer, RenderConfig
+from wbvs_lightning.recipe import RenderConfig
+from wbvs_lightning.sim.scene import ObjectRenderer
 
 
 def test_view_arrays(rendered_views, small_render):

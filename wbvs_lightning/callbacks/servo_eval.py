@@ -4,7 +4,12 @@ import lightning as L
 import numpy as np
 from lightning.pytorch.utilities import rank_zero_warn
 
+from ..servo.controllers import LearnedController
+from ..servo.episodes import load_episodes
+from ..servo.loop import LoopConfig, run_episode
 from ..servo.metrics import pcs
+from ..sim.assets import available_objects, resolve_asset_root
+from ..sim.robot import PandaKinematics, PandaScene
 
 
 def spread_over_objects(episodes: list, count: int) -> list:
@@ -42,10 +47,6 @@ class ServoEvalCallback(L.Callback):
         self._setup = None
 
     def _prepare(self, datamodule):
-        from ..servo.episodes import load_episodes
-        from ..servo.loop import LoopConfig
-        from ..sim.assets import available_objects, resolve_asset_root
-        from ..sim.robot import PandaKinematics, PandaScene
 
         root = resolve_asset_root(datamodule.hparams.asset_root)
         episodes, scene = load_episodes(
@@ -59,8 +60,6 @@ class ServoEvalCallback(L.Callback):
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module) -> None:
         if (trainer.current_epoch + 1) % self.every_n_epochs or trainer.sanity_checking:
             return
-        from ..servo.controllers import LearnedController
-        from ..servo.loop import run_episode
 
         datamodule = trainer.datamodule
         if not datamodule.assets:

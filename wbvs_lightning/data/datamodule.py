@@ -8,10 +8,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from ..recipe import InputRecipe, PairConfig, RenderConfig
 from ..sim.assets import load_objects
-from ..sim.scene import RenderConfig
 from .folders import FolderSource, read_views_folder, split_views
-from .pairs import PairConfig, prepared_to_pair, views_to_pair
+from .pairs import prepared_to_pair, views_to_pair
 from .sources import OnlineSource, ViewBank, check_writable
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
@@ -218,6 +218,10 @@ class PairDataModule(L.LightningDataModule):
     @property
     def image_size(self) -> int:
         return self.render.image_size
+
+    @property
+    def recipe(self) -> InputRecipe:
+        return InputRecipe.of(self.render, self.pair)
 
     @property
     def object_ids(self) -> list[str]:

@@ -17,9 +17,10 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ..sim.scene import RenderConfig
-from .pairs import PairConfig, draw_pair_indices
-from .sources import check_memory, prepare_compact
+from ..recipe import PairConfig, RenderConfig
+from ..sim.assets import load_objects
+from .pairs import draw_pair_indices
+from .sources import ViewBank, check_memory, prepare_compact
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips y and z; its own inverse
 INTRINSICS = ("fl_x", "fl_y", "cx", "cy", "w", "h")
@@ -233,17 +234,15 @@ def split_views(views: FolderViews, eval_views: int, seed: int) -> dict[str, Fol
 def export_views(
     out: str | Path,
     object_ids: list[str],
-    views_per_object: int = 100,
-    image_size: int = 128,
-    seed: int = 0,
-    asset_root: str | None = None,
-    cache_dir: str | Path = "runs/cache",
-    overwrite: bool = False,
+    views_per_object: int,
+    image_size: int,
+    seed: int,
+    asset_root: str | None,
+    cache_dir: str | Path,
+    overwrite: bool,
 ) -> list[Path]:
     """Render a bank of ``views_per_object`` views of each object (cached in ``cache_dir``) at
     ``image_size`` px and write it as one views folder per object under ``out``."""
-    from ..sim.assets import load_objects
-    from .sources import ViewBank
 
     out = Path(out)
     assets = load_objects(object_ids, asset_root)

@@ -1,7 +1,6 @@
 """Turning two views of an object into a training pair ``(I_src, I_tar, p)``."""
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -17,38 +16,7 @@ from ..geometry import (
     transform_to_pose7,
     warp_images,
 )
-from ..sim.scene import RenderConfig, View
-
-
-@dataclass(frozen=True)
-class PairConfig:
-    """How a pair is presented to the model.
-
-    ``centering`` warps both views so the object is centred at ``object_size`` (sqrt of the mask
-    area as a fraction of the image side) and reduces ``p`` to the rotation between the two
-    virtual cameras; without it ``p`` is the full relative pose of the real cameras.
-    ``mask_background`` blacks out everything but the object (the paper feeds segmented images).
-    Pairs are drawn with a relative camera rotation in ``[min_angle_deg, max_angle_deg]``.
-    """
-
-    centering: bool = True
-    object_size: float = 0.5
-    mask_background: bool = False
-    min_angle_deg: float = 0.0
-    max_angle_deg: float = 180.0
-
-    def __post_init__(self) -> None:
-        if not 0.05 <= self.object_size <= 1.0:
-            raise ValueError(f"object_size={self.object_size!r} must be a fraction in [0.05, 1]")
-        if not 0.0 <= self.min_angle_deg < self.max_angle_deg <= 180.0:
-            raise ValueError(
-                f"min_angle_deg={self.min_angle_deg!r}, max_angle_deg={self.max_angle_deg!r}: "
-                "need 0 <= min < max <= 180"
-            )
-
-    def accepts_angle(self, angle_rad: np.ndarray | float) -> np.ndarray | bool:
-        degrees = np.degrees(angle_rad)
-        return (degrees >= self.min_angle_deg) & (degrees <= self.max_angle_deg)
+from ..recipe import PairConfig, RenderConfig, View
 
 
 def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np.ndarray:

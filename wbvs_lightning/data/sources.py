@@ -11,9 +11,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ..recipe import PairConfig, RenderConfig, View
 from ..sim.assets import ObjectAsset
-from ..sim.scene import ObjectRenderer, RenderConfig, View
-from .pairs import PairConfig, camera_angles, draw_pair_indices, pick_in_range, prepare_views
+from ..sim.scene import ObjectRenderer
+from .pairs import camera_angles, draw_pair_indices, pick_in_range, prepare_views
 
 BANK_FORMAT_VERSION = 1
 _COMPLETE = "complete.json"

@@ -80,8 +80,6 @@ def _left_jacobian_terms(angle: Tensor) -> tuple[Tensor, Tensor]:
 def twist_to_transform(twist: Tensor) -> Tensor:
     """SE(3) exponential: ``(..., 6)`` twists ``[v, w]`` (translation part first, ``w`` a
     rotation vector in radians) to ``(..., 4, 4)`` transforms."""
-    from .rotations import axis_angle_to_matrix
-
     v, w = twist[..., :3], twist[..., 3:]
     a, b = _left_jacobian_terms(w.norm(dim=-1))
     skew = _skew(w)

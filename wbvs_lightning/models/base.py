@@ -2,6 +2,7 @@
 
 import math
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Literal
 
 import lightning as L
@@ -9,12 +10,24 @@ import torch
 from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor, nn
 
-from ..data.pairs import PairConfig
-from ..data.recipe import InputRecipe
 from ..geometry import quaternion_angle
-from ..sim.scene import RenderConfig
+from ..recipe import InputRecipe, PairConfig, RenderConfig
+
+DEFAULT_RECIPE = InputRecipe.of(RenderConfig(), PairConfig())
 
 BASELINE_BINS_DEG = [(0, 60), (60, 120), (120, 180)]
+
+
+def checkpoint_recipe(checkpoint: dict) -> InputRecipe | None:
+    """The input recipe a checkpoint's model was trained on: its own, or (a checkpoint saved
+    before models kept one) that of its data's render and pair settings."""
+    saved = checkpoint.get("hyper_parameters", {}).get("recipe")
+    if saved is not None:
+        return InputRecipe(**saved)
+    data = checkpoint.get("datamodule_hyper_parameters", {})
+    if "render" in data and "pair" in data:
+        return InputRecipe.of(RenderConfig(**data["render"]), PairConfig(**data["pair"]))
+    return None
 
 
 class DivergenceError(FloatingPointError):
@@ -33,8 +46,9 @@ class RelativePoseModule(L.LightningModule):
         cosine_fraction: with ``cosine``, the share of the steps after warm-up that the cosine
             spans, at the end; the rate is constant before it (1: cosine from the warm-up on;
             below 1: a warm-up / stable / decay schedule that keeps the rate high for longer).
-        image_size, centred: the data settings the model is trained for (linked from
-            ``data.render.image_size`` and ``data.pair.centering`` by the CLI; checked).
+        recipe: the input recipe of the images the model is trained on (linked from
+            ``data.render`` and ``data.pair`` by the CLI; checked against the data and against
+            a loaded checkpoint's).
         max_loss: a training loss above this (or NaN) stops the run.
     """
 
@@ -44,8 +58,7 @@ class RelativePoseModule(L.LightningModule):
         lr_schedule: Literal["constant", "cosine"] = "cosine",
         warmup_steps: int = 100,
         cosine_fraction: float = 1.0,
-        image_size: int = 64,
-        centred: bool = True,
+        recipe: InputRecipe = DEFAULT_RECIPE,
         max_loss: float = 1e4,
     ) -> None:
         super().__init__()
@@ -61,46 +74,30 @@ class RelativePoseModule(L.LightningModule):
         self.optimizer_factory = optimizer
         self.lr_schedule = lr_schedule
         self.warmup_steps = warmup_steps
-        self.image_size = image_size
-        self.centred = centred
+        self.recipe = InputRecipe(**recipe) if isinstance(recipe, dict) else recipe
         self.max_loss = max_loss
         self._errors: dict[str, list[Tensor]] = {}
 
     # -- checks ------------------------------------------------------------------------------
+    @property
+    def centred(self) -> bool:
+        return self.recipe.centering
+
+    def save_recipe(self) -> None:
+        """Keep the recipe in the hyperparameters as a plain dict (a checkpoint then loads with
+        ``weights_only``); subclasses call it after ``save_hyperparameters``."""
+        self.hparams["recipe"] = asdict(self.recipe)
+
     def setup(self, stage: str) -> None:
         datamodule = getattr(self.trainer, "datamodule", None)
-        if datamodule is None:
-            return
-        if datamodule.image_size != self.image_size:
-            raise ValueError(
-                f"model.image_size={self.image_size} but data.render.image_size="
-                f"{datamodule.image_size}: train and evaluate at one size (the CLI links them)"
-            )
-        if datamodule.pair.centering != self.centred:
-            raise ValueError(
-                f"model.centred={self.centred} but data.pair.centering={datamodule.pair.centering}"
-            )
+        if datamodule is not None:
+            self.recipe.check(datamodule.recipe, "this run's data", "the model")
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        """Refuse weights trained on other images: the model's linked settings, and, inside a
-        trainer, the whole input recipe of the checkpoint's data against this run's data."""
-        data = checkpoint.get("datamodule_hyper_parameters", {})
-        datamodule = getattr(self._trainer, "datamodule", None) if self._trainer else None
-        if datamodule is not None and "render" in data and "pair" in data:
-            saved_recipe = InputRecipe.of(
-                RenderConfig(**data["render"]), PairConfig(**data["pair"])
-            )
-            saved_recipe.check(
-                InputRecipe.of(datamodule.render, datamodule.pair), "this run's data"
-            )
-        saved = checkpoint.get("hyper_parameters", {})
-        sources = {"image_size": "data.render.image_size", "centred": "data.pair.centering"}
-        for key, source in sources.items():
-            if key in saved and saved[key] != getattr(self, key):
-                raise ValueError(
-                    f"the checkpoint was trained with model.{key}={saved[key]} but this run has "
-                    f"{getattr(self, key)} (set by {source}); use the checkpoint's data settings"
-                )
+        """Refuse weights trained on other images than this model's recipe."""
+        saved = checkpoint_recipe(checkpoint)
+        if saved is not None:
+            saved.check(self.recipe, "this run's data")
 
     def check_loss(self, loss: Tensor) -> None:
         if not torch.isfinite(loss) or loss.item() > self.max_loss:
@@ -241,6 +238,7 @@ class RegressionModule(RelativePoseModule):
     ) -> None:
         super().__init__(**kwargs)
         self.save_hyperparameters(ignore=["extractor", "regressor", "optimizer"])
+        self.save_recipe()
         self.extractor = extractor
         self.regressor = regressor(extractor.feature_dim)
         self.translation_weight = translation_weight

@@ -101,6 +101,7 @@ class EquivariantModule(RelativePoseModule):
                 f"model.geo_scale={geo_scale!r} must be > 0 (the paper's c is non-zero)"
             )
         self.save_hyperparameters(ignore=["extractor", "transformer", "optimizer"])
+        self.save_recipe()
         self.extractor = extractor
         self.transformer = transformer(extractor.feature_dim)
         if (

@@ -2,13 +2,13 @@
 absolute-pose regressors."""
 
 from .absolute import AbsolutePoseRegressor
-from .extractor import BACKBONES, FeatureExtractor
+from .extractor import FeatureExtractor, backbones
 from .rpr import RelativePoseRegressor
 from .transformer import FeatureTransformer, GroupTransformer, MLPTransformer
 
 __all__ = [
     "AbsolutePoseRegressor",
-    "BACKBONES",
+    "backbones",
     "FeatureExtractor",
     "FeatureTransformer",
     "GroupTransformer",

@@ -4,6 +4,7 @@
 from torch import Tensor, nn
 
 from ..geometry import rotation_6d_to_matrix
+from .heads import three_layer_mlp
 
 
 class AbsolutePoseRegressor(nn.Module):
@@ -12,13 +13,7 @@ class AbsolutePoseRegressor(nn.Module):
 
     def __init__(self, feature_dim: int, hidden_dim: int = 256) -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(feature_dim, hidden_dim),
-            nn.ReLU(inplace=True),
-            nn.Linear(hidden_dim, hidden_dim),
-            nn.ReLU(inplace=True),
-            nn.Linear(hidden_dim, 9),
-        )
+        self.net = three_layer_mlp(feature_dim, hidden_dim, 9)
 
     def forward(self, features: Tensor) -> tuple[Tensor, Tensor]:
         out = self.net(features)

@@ -7,29 +7,30 @@ import torch
 import torchvision
 from torch import Tensor, nn
 
-_models = torchvision.models
-# name -> (builder, weights enum, width of the pooled trunk output, classifier attribute)
-BACKBONES = {
-    "resnet18": (_models.resnet18, _models.ResNet18_Weights, 512, "fc"),
-    "mobilenet_v3_small": (
-        _models.mobilenet_v3_small,
-        _models.MobileNet_V3_Small_Weights,
-        576,
-        "classifier",
-    ),
-    "mobilenet_v3_large": (
-        _models.mobilenet_v3_large,
-        _models.MobileNet_V3_Large_Weights,
-        960,
-        "classifier",
-    ),
-    "shufflenet_v2_x1_0": (
-        _models.shufflenet_v2_x1_0,
-        _models.ShuffleNet_V2_X1_0_Weights,
-        1024,
-        "fc",
-    ),
-}
+# the classifier attributes of torchvision's classification models, replaced by the identity
+CLASSIFIERS = ("fc", "classifier", "heads")
+
+
+def backbones() -> list[str]:
+    """Every trunk ``FeatureExtractor`` can use: torchvision's classification models."""
+    return sorted(torchvision.models.list_models(module=torchvision.models))
+
+
+def build_trunk(backbone: str, imagenet: bool) -> tuple[nn.Module, int]:
+    """torchvision's ``backbone`` (random or ImageNet weights) without its classifier, and the
+    width of its pooled output (what the classifier's first linear layer took)."""
+    if backbone not in backbones():
+        raise ValueError(
+            f"backbone={backbone!r} is unknown; choose one of torchvision's classification "
+            f"models, e.g. mobilenet_v3_small, resnet18 ({len(backbones())} in all)"
+        )
+    weights = torchvision.models.get_model_weights(backbone).DEFAULT if imagenet else None
+    trunk = torchvision.models.get_model(backbone, weights=weights)
+    name = next(name for name in CLASSIFIERS if hasattr(trunk, name))
+    head = getattr(trunk, name)
+    width = next(m for m in [head, *head.modules()] if isinstance(m, nn.Linear)).in_features
+    setattr(trunk, name, nn.Identity())
+    return trunk, width
 
 
 class FeatureExtractor(nn.Module):
@@ -37,7 +38,8 @@ class FeatureExtractor(nn.Module):
 
     Args:
         feature_dim: output size (128 in the paper).
-        backbone: torchvision trunk (a key of ``BACKBONES``); its classifier is removed.
+        backbone: a torchvision classification model by name (``backbones()``: resnet18,
+            mobilenet_v3_small, ...); its classifier is removed.
         weights: ``None`` (random init, the offline default) or ``"imagenet"``, which loads
             torchvision's ImageNet weights through its own download and cache
             (``$TORCH_HOME``); that needs the network or a pre-filled cache.
@@ -69,15 +71,11 @@ class FeatureExtractor(nn.Module):
         super().__init__()
         if feature_dim < 1:
             raise ValueError(f"feature_dim={feature_dim!r} must be a positive integer")
-        if backbone not in BACKBONES:
-            raise ValueError(f"backbone={backbone!r} is unknown; choose one of {sorted(BACKBONES)}")
         if weights not in (None, "imagenet"):
             raise ValueError(f"weights={weights!r} must be null or 'imagenet'")
         if bn_momentum is not None and not 0 < bn_momentum <= 1:
             raise ValueError(f"bn_momentum={bn_momentum!r} must lie in (0, 1] (or be null)")
-        build, weight_enum, trunk_dim, classifier = BACKBONES[backbone]
-        trunk = build(weights=weight_enum.DEFAULT if weights == "imagenet" else None)
-        setattr(trunk, classifier, nn.Identity())
+        trunk, trunk_dim = build_trunk(backbone, weights == "imagenet")
         if bn_momentum is not None:
             for layer in trunk.modules():
                 if isinstance(layer, nn.modules.batchnorm._BatchNorm):

@@ -5,6 +5,7 @@ import torch
 from torch import Tensor, nn
 
 from ..geometry import quaternion_canonical
+from .heads import three_layer_mlp
 
 
 class RelativePoseRegressor(nn.Module):
@@ -12,13 +13,7 @@ class RelativePoseRegressor(nn.Module):
 
     def __init__(self, feature_dim: int, hidden_dim: int = 256) -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(2 * feature_dim, hidden_dim),
-            nn.ReLU(inplace=True),
-            nn.Linear(hidden_dim, hidden_dim),
-            nn.ReLU(inplace=True),
-            nn.Linear(hidden_dim, 7),
-        )
+        self.net = three_layer_mlp(2 * feature_dim, hidden_dim, 7)
         with torch.no_grad():  # start at the identity rotation
             self.net[-1].weight.mul_(0.01)
             self.net[-1].bias.copy_(torch.tensor([0, 0, 0, 1.0, 0, 0, 0]))

@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.pairs import PairConfig
 from ..estimator import PoseEstimator
-from ..sim.scene import RenderConfig, View
+from ..models import AbsolutePoseModule, EquivariantModule, RPRModule
+from ..recipe import PairConfig, RenderConfig, View
+from ..runs import load_run
 from .fine import (
     FINE_STAGES,
     FeatureStage,
@@ -191,19 +192,18 @@ class HybridController(Controller):
         return self._fine(current, target)
 
 
+# a learned controller's name -> the LightningModule its checkpoint must hold
+LEARNED_MODELS = {"ours": EquivariantModule, "rpr": RPRModule, "abs": AbsolutePoseModule}
+# every controller: the learned ones, each alone and followed by a fine stage (``<kind>+vs``),
+# the fine stages alone, and the ground truth
 CONTROLLERS = (
-    "ours",
-    "rpr",
-    "abs",
-    "ours+vs",
-    "rpr+vs",
-    "abs+vs",
-    "ibvs",
-    "features",
-    "photometric",
+    *LEARNED_MODELS,
+    *(f"{kind}+vs" for kind in LEARNED_MODELS),
+    *(name for name in FINE_STAGES if "+" not in name),
     "oracle",
 )
 DEFAULT_FINE = "features"
+HANDOVER_DEG, HANDOVER_M = 10.0, 0.03
 
 
 def make_controller(
@@ -211,16 +211,13 @@ def make_controller(
     checkpoint: str | Path | None = None,
     K: np.ndarray | None = None,
     fine: str = DEFAULT_FINE,
-    handover_deg: float = 10.0,
-    handover_m: float = 0.03,
+    handover_deg: float = HANDOVER_DEG,
+    handover_m: float = HANDOVER_M,
 ) -> Controller:
     """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
     camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
     (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
     model followed by the ``fine`` stage."""
-    from ..models import AbsolutePoseModule, EquivariantModule, RPRModule
-    from ..runs import load_run
-
     if kind not in CONTROLLERS:
         raise ValueError(f"controller={kind!r} must be one of {', '.join(CONTROLLERS)}")
     if fine not in FINE_STAGES:
@@ -234,7 +231,7 @@ def make_controller(
         raise ValueError(f"controller {kind} needs --ckpt (a checkpoint of a fit run)")
     run = load_run(checkpoint)
     model, render, pair = run.model, run.render, run.pair
-    expected = {"ours": EquivariantModule, "rpr": RPRModule, "abs": AbsolutePoseModule}[learned]
+    expected = LEARNED_MODELS[learned]
     if not isinstance(model, expected):
         found = type(model).__name__
         raise ValueError(

@@ -52,6 +52,10 @@ class Episode:
         return math.degrees(float(geodesic_angle(start, target)))
 
 
+BASELINE_DEG = (30.0, 150.0)  # start-to-target rotation of a generated episode
+CANDIDATES = 96  # camera poses tried per object
+
+
 def generate_episodes(
     object_ids: list[str],
     object_centers: dict[str, np.ndarray],
@@ -60,8 +64,8 @@ def generate_episodes(
     kinematics: PandaKinematics,
     seed: int = 0,
     radius_range: tuple[float, float] = (0.4, 0.5),
-    baseline_deg: tuple[float, float] = (30.0, 150.0),
-    candidates: int = 96,
+    baseline_deg: tuple[float, float] = BASELINE_DEG,
+    candidates: int = CANDIDATES,
 ) -> list[Episode]:
     """``per_object`` episodes per object: camera poses on the hemisphere around the object
     (looking at its centre, roll uniform), kept if IK reaches them, paired so that the start-to-
@@ -120,10 +124,9 @@ def generate_episodes(
     return episodes
 
 
-def save_episodes(path: Path, episodes: list[Episode], scene: RobotSceneConfig) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    content = {"format": FORMAT, "scene": asdict(scene), "episodes": [asdict(e) for e in episodes]}
-    path.write_text(json.dumps(content, indent=1))
+def episodes_to_json(episodes: list[Episode], scene: RobotSceneConfig) -> dict:
+    """The content of an episodes file (what ``load_episodes`` reads)."""
+    return {"format": FORMAT, "scene": asdict(scene), "episodes": [asdict(e) for e in episodes]}
 
 
 def _check_transform(value, where: str) -> None:

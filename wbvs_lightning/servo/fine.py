@@ -17,6 +17,7 @@ keypoints sit on integer centres and are shifted once, in ``_keypoints``.
 """
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -27,7 +28,20 @@ from ..geometry import (
     rotation_translation_to_transform,
     twist_to_transform,
 )
-from ..sim.scene import View
+from ..recipe import View
+
+# name -> factory of a fine stage from the camera's K; filled by @fine_stage where each is defined
+FINE_STAGES: dict[str, Callable[[np.ndarray], "FineStage"]] = {}
+
+
+def fine_stage(name: str):
+    """Register a fine stage (a class or factory taking ``K``) under ``name``."""
+
+    def register(factory):
+        FINE_STAGES[name] = factory
+        return factory
+
+    return register
 
 
 def object_distance(view: View) -> float | None:
@@ -132,6 +146,7 @@ def back_project(view: View, pixels: np.ndarray, K: np.ndarray) -> tuple[np.ndar
     return rays * depth[:, None], valid
 
 
+@fine_stage("features")
 class FeatureStage(FineStage):
     """SIFT matches on the object, back-projected with the current and the target depth images,
     aligned in 3D: RANSAC over 3-point Kabsch fits, a Kabsch refit on the inliers, then the
@@ -216,6 +231,7 @@ class FeatureStage(FineStage):
         return None if T_cur_tar is None else _move(current, T_cur_tar)
 
 
+@fine_stage("photometric")
 class PhotometricStage(FineStage):
     """Photometric direct visual servoing (Collewet and Marchand 2011) on the object's region.
 
@@ -321,6 +337,7 @@ class PhotometricStage(FineStage):
         return _move(current, twist_to_transform(torch.from_numpy(velocity)))
 
 
+@fine_stage("ibvs")
 class IBVSStage(FineStage):
     """Image-based visual servoing (Chaumette and Hutchinson 2006), the paper's baseline: SIFT
     matches on the object filtered by a RANSAC homography drive the camera with
@@ -387,14 +404,7 @@ class StageChain(FineStage):
         return None
 
 
+@fine_stage("features+photometric")
 def features_then_photometric(K: np.ndarray) -> StageChain:
     """SIFT + depth where the object shows enough texture, photometric servoing elsewhere."""
     return StageChain(FeatureStage(K), PhotometricStage(K))
-
-
-FINE_STAGES = {
-    "features": FeatureStage,
-    "photometric": PhotometricStage,
-    "ibvs": IBVSStage,
-    "features+photometric": features_then_photometric,
-}

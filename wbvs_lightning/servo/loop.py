@@ -8,9 +8,9 @@ import numpy as np
 import torch
 
 from ..geometry import transform_interpolate, transform_interpolate_geodesic, transform_points
+from ..recipe import View
 from ..sim.assets import ObjectAsset
 from ..sim.robot import PandaKinematics, PandaScene
-from ..sim.scene import View
 from .controllers import Command, Controller
 from .episodes import Episode
 from .metrics import add_metric, add_s_metric, pose_errors, strict_success
@@ -59,6 +59,9 @@ class LoopConfig:
             torch.from_numpy(np.asarray(command.T_world_cam, np.float64)),
             torch.tensor(self.gain(command.stage), dtype=torch.float64),
         ).numpy()
+
+
+DEFAULT_LOOP = LoopConfig()
 
 
 @dataclass
@@ -150,7 +153,7 @@ def reach(
     if min_progress is None:
         return None
     nearest, _ = kinematics.solve_camera_local(np.asarray(T_world_desired, np.float64), q)
-    remaining = pose_distance(kinematics.camera_pose_of(nearest), T_world_desired)
+    remaining = pose_distance(kinematics.camera_pose(nearest), T_world_desired)
     progress = 1 - remaining / max(pose_distance(T_world_cam, T_world_desired), 1e-12)
     return (nearest, progress) if progress >= min_progress else None
 

@@ -14,8 +14,14 @@ import numpy as np
 import torch
 
 from ..geometry import intrinsics_from_fov, rotation_translation_to_transform
+from ..recipe import View
 from .assets import ObjectAsset
-from .scene import View, ensure_render_environment, opencv_to_sapien_pose, take_picture
+from .scene import (
+    ensure_render_environment,
+    opencv_to_sapien_pose,
+    sapien_to_opencv_pose,
+    take_picture,
+)
 
 PANDA_ENV_VAR = "WBVS_PANDA_URDF"
 HAND_LINK = "panda_hand"
@@ -85,8 +91,12 @@ class PandaKinematics:
         """``T_base_hand`` ``(B, 4, 4)`` for joint angles ``(B, 7)``."""
         return self.chain.forward_kinematics(q.float()).get_matrix()
 
-    def camera_pose(self, q: torch.Tensor) -> torch.Tensor:
-        """OpenCV ``T_base_cam`` ``(B, 4, 4)`` of the wrist camera."""
+    def camera_pose(self, q: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:
+        """OpenCV ``T_base_cam`` ``(..., 4, 4)`` of the wrist camera at joints ``(..., 7)``: a
+        float32 tensor for a tensor (pytorch-kinematics), float64 numpy for an array (the
+        loop's fast path, ``hand_pose_and_jacobian``)."""
+        if isinstance(q, np.ndarray):
+            return self.hand_pose_and_jacobian(q)[0] @ T_HAND_CAM.double().numpy()
         return self.hand_pose(q) @ T_HAND_CAM
 
     def solve(self, T_base_hand: torch.Tensor, q_seed: torch.Tensor | None = None) -> IKResult:
@@ -173,10 +183,6 @@ class PandaKinematics:
         )
         linear = np.stack([ay * lz - az * ly, az * lx - ax * lz, ax * ly - ay * lx], -2)
         return transform, np.concatenate([linear, axes], -2)
-
-    def camera_pose_of(self, q: np.ndarray) -> np.ndarray:
-        """OpenCV ``T_base_cam`` ``(..., 4, 4)`` of joint vectors ``(..., 7)``, float64 numpy."""
-        return self.hand_pose_and_jacobian(q)[0] @ T_HAND_CAM.double().numpy()
 
     def solve_camera_local(
         self,
@@ -432,13 +438,5 @@ class PandaScene:
         self.set_joints(q)
         self._scene.update_render()
         rgb, mask, depth, _ = take_picture(self._camera, self._object.per_scene_id)
-        pose = self._camera.get_global_pose().to_transformation_matrix() @ _sapien_to_opencv()
+        pose = sapien_to_opencv_pose(self._camera.get_global_pose())
         return View(rgb, mask, depth, pose.astype(np.float32))
-
-
-def _sapien_to_opencv() -> np.ndarray:
-    from .scene import ROTATION_CV_SAPIEN
-
-    transform = np.eye(4)
-    transform[:3, :3] = ROTATION_CV_SAPIEN.T
-    return transform

@@ -1,108 +1,27 @@
 """SAPIEN rendering of one YCB object seen from a camera, with random light, background and
 occluders. The only module (with ``robot.py``) that imports SAPIEN; it converts between SAPIEN's
-camera frame and the package's OpenCV frame in ``opencv_to_sapien_pose`` and nowhere else.
+camera frame and the package's OpenCV frame in ``opencv_to_sapien_pose`` and
+``sapien_to_opencv_pose`` and nowhere else.
 """
 
 import math
 import os
-from dataclasses import asdict, dataclass
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from ..geometry import (
-    intrinsics_from_fov,
     sample_camera_poses,
     sample_hemisphere,
     sample_poses_near,
 )
+from ..recipe import OCCLUDER_SHAPES, RenderConfig, View
 from .assets import ObjectAsset
 
 # Columns: SAPIEN's camera axes (x forward, y left, z up) written in the OpenCV camera frame.
 ROTATION_CV_SAPIEN = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 _PARKED = [100.0, 100.0, -100.0]  # where unused objects and occluders wait, out of every view
-
-
-@dataclass(frozen=True)
-class RenderConfig:
-    """How views are rendered. Everything here changes the images, so it keys the view bank.
-
-    ``lights`` (with ``randomize_lighting``): 0 lights every view by a fresh random light, so
-    the two views of a pair are lit differently; ``N >= 1`` lights each object's bank views by
-    ``N`` random lights (view ``i`` by light ``i mod N``) and draws a pair's two views under one
-    of them, as a servo's current and target images share their scene's light (online: each
-    pair's views share one fresh light). Shading then tells the camera's motion as well.
-    """
-
-    image_size: int = 64
-    supersample: int = 2
-    fov_deg: float = 45.0
-    radius_range: tuple[float, float] = (0.4, 0.6)
-    lookat_jitter: float = 0.04
-    min_elevation_deg: float = 10.0
-    max_occluders: int = 2
-    occluder_probability: float = 0.5
-    randomize_lighting: bool = True
-    lights: int = 0
-    background: Literal["random", "black"] = "random"
-    min_mask_fraction: float = 0.01
-    allow_truncation: bool = False
-
-    def __post_init__(self) -> None:
-        low, high = self.radius_range
-        checks = {
-            "image_size": self.image_size >= 16,
-            "supersample": 1 <= self.supersample <= 4,
-            "fov_deg": 1.0 <= self.fov_deg <= 150.0,
-            "radius_range": 0.05 <= low <= high <= 10.0,
-            "lookat_jitter": self.lookat_jitter >= 0,
-            "min_elevation_deg": 0.0 <= self.min_elevation_deg < 90.0,
-            "max_occluders": 0 <= self.max_occluders <= len(_OCCLUDER_SHAPES),
-            "occluder_probability": 0.0 <= self.occluder_probability <= 1.0,
-            "lights": self.lights >= 0,
-            "background": self.background in ("random", "black"),
-            "min_mask_fraction": 0.0 < self.min_mask_fraction < 1.0,
-        }
-        hints = {
-            "image_size": "at least 16 px",
-            "supersample": "an integer in 1..4",
-            "fov_deg": "degrees in [1, 150]",
-            "radius_range": "metres with 0.05 <= min <= max <= 10",
-            "max_occluders": f"0..{len(_OCCLUDER_SHAPES)}",
-            "background": "'random' or 'black'",
-            "lights": "0 (a light per view) or the number of lights per object",
-        }
-        for key, ok in checks.items():
-            if not ok:
-                value = getattr(self, key)
-                raise ValueError(
-                    f"render.{key}={value!r} is invalid: {hints.get(key, 'see RenderConfig')}"
-                )
-
-    @property
-    def shared_lights(self) -> int:
-        """How many lights the pairs of an object's views are kept under (0: any two views)."""
-        return self.lights if self.randomize_lighting else 0
-
-    @property
-    def render_size(self) -> int:
-        """Side of the rendered image: ``image_size * supersample``; pairs are reduced to
-        ``image_size`` after centering, which keeps zoomed-in centred views sharp."""
-        return self.image_size * self.supersample
-
-    @property
-    def K(self) -> torch.Tensor:
-        """``(3, 3)`` OpenCV intrinsics of the ``image_size`` images the model sees."""
-        return intrinsics_from_fov(math.radians(self.fov_deg), self.image_size, self.image_size)
-
-    @property
-    def render_K(self) -> torch.Tensor:
-        """``(3, 3)`` OpenCV intrinsics of the ``render_size`` renders."""
-        return intrinsics_from_fov(math.radians(self.fov_deg), self.render_size, self.render_size)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -113,29 +32,6 @@ class Light:
     ambient: np.ndarray
     color: np.ndarray
     direction: np.ndarray
-
-
-@dataclass
-class View:
-    """One render at ``render_size``. ``rgb`` uint8 ``(H, W, 3)``; ``mask`` bool ``(H, W)``, the
-    visible object pixels; ``depth`` float32 ``(H, W)``, metres along the optical axis (0 on the
-    background); ``T_world_cam`` float32 ``(4, 4)`` OpenCV camera pose in the object's frame."""
-
-    rgb: np.ndarray
-    mask: np.ndarray
-    depth: np.ndarray
-    T_world_cam: np.ndarray
-
-
-# (kind, size): box half extents, sphere radius, capsule (radius, half length), metres
-_OCCLUDER_SHAPES = [
-    ("box", (0.015, 0.015, 0.015)),
-    ("box", (0.03, 0.01, 0.02)),
-    ("box", (0.04, 0.008, 0.008)),
-    ("sphere", 0.02),
-    ("sphere", 0.03),
-    ("capsule", (0.01, 0.035)),
-]
 
 
 def _extent(size: float | tuple[float, ...]) -> float:
@@ -155,6 +51,13 @@ def opencv_to_sapien_pose(T_world_cam: np.ndarray):
     matrix[:3, :3] = np.asarray(T_world_cam, dtype=np.float64)[:3, :3] @ ROTATION_CV_SAPIEN
     matrix[:3, 3] = np.asarray(T_world_cam, dtype=np.float64)[:3, 3]
     return sapien.Pose(matrix)
+
+
+def sapien_to_opencv_pose(pose) -> np.ndarray:
+    """OpenCV ``T_world_cam`` ``(4, 4)`` float64 of a camera entity's SAPIEN ``Pose``."""
+    matrix = pose.to_transformation_matrix().astype(np.float64)
+    matrix[:3, :3] = matrix[:3, :3] @ ROTATION_CV_SAPIEN.T
+    return matrix
 
 
 def take_picture(camera, object_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -226,7 +129,7 @@ class ObjectRenderer:
             entity.set_pose(sapien.Pose(_PARKED))
             self._object_entities.append(entity)
         self._occluders = []
-        for index, (kind, size_m) in enumerate(_OCCLUDER_SHAPES):
+        for index, (kind, size_m) in enumerate(OCCLUDER_SHAPES):
             builder = scene.create_actor_builder()
             material = sapien.render.RenderMaterial(base_color=[0.5, 0.5, 0.5, 1.0])
             if kind == "box":
@@ -377,7 +280,7 @@ class ObjectRenderer:
         asset = self.objects[object_index]
         # only occluders small against the object, so that it stays recognisable
         fitting = [
-            i for i, (_, size) in enumerate(_OCCLUDER_SHAPES) if _extent(size) <= 0.3 * asset.radius
+            i for i, (_, size) in enumerate(OCCLUDER_SHAPES) if _extent(size) <= 0.3 * asset.radius
         ]
         count = min(count, len(fitting))
         chosen = set(rng.choice(fitting, size=count, replace=False).tolist()) if count else set()

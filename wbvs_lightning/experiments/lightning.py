@@ -3,9 +3,18 @@ with the values that data and model share linked, not copied."""
 
 from lightning.pytorch.cli import LightningCLI
 
-from .data.datamodule import PairDataModule
-from .models import RelativePoseModule
-from .runs import net_configs
+from ..data.datamodule import PairDataModule
+from ..models import RelativePoseModule
+from ..runs import net_configs
+
+
+def recipe_fields(render, pair) -> dict:
+    """The model's input recipe from the data's render and pair settings (``Namespace``s or the
+    dataclasses)."""
+    return {key: getattr(render, key, None) for key in ("image_size", "supersample", "fov_deg")} | {
+        key: getattr(pair, key, None) for key in ("centering", "object_size", "mask_background")
+    }
+
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 CLI_KWARGS = {
@@ -21,8 +30,9 @@ class WBVSCLI(LightningCLI):
     """LightningCLI with the values that data and model share linked, not copied."""
 
     def add_arguments_to_parser(self, parser) -> None:
-        parser.link_arguments("data.render.image_size", "model.init_args.image_size")
-        parser.link_arguments("data.pair.centering", "model.init_args.centred")
+        parser.link_arguments(
+            ("data.render", "data.pair"), "model.init_args.recipe", compute_fn=recipe_fields
+        )
         parser.add_argument(
             "--sweep",
             type=dict | None,

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..servo.loop import EpisodeResult
-from ..servo.metrics import pcs, strict_success
-from . import tables
+from ...servo.loop import EpisodeResult
+from ...servo.metrics import pcs, strict_success
+from .tables import markdown_table
 
 CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
 NUMERIC = {
@@ -156,7 +156,7 @@ TABLE_COLUMNS = [
 ]
 
 
-def markdown_table(blocks: dict[str, dict], first: str) -> str:
+def blocks_table(blocks: dict[str, dict], first: str) -> str:
     """One row per block (a summary ``_block``) with the columns of ``TABLE_COLUMNS``."""
     frame = pd.DataFrame(
         [
@@ -168,9 +168,7 @@ def markdown_table(blocks: dict[str, dict], first: str) -> str:
             for name, block in blocks.items()
         ]
     )
-    return tables.markdown_table(
-        frame, {column[0]: column[1] for column in TABLE_COLUMNS}, index=False
-    )
+    return markdown_table(frame, {column[0]: column[1] for column in TABLE_COLUMNS}, index=False)
 
 
 def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
@@ -186,8 +184,8 @@ def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
     text = "\n\n".join(
         [
             f"Controller: {controller}",
-            markdown_table({**summary["per_object"], "overall": overall}, "object").rstrip(),
-            markdown_table(summary["per_band_deg"], "initial rotation (deg)").rstrip(),
+            blocks_table({**summary["per_object"], "overall": overall}, "object").rstrip(),
+            blocks_table(summary["per_band_deg"], "initial rotation (deg)").rstrip(),
             timing,
         ]
     )
@@ -254,7 +252,7 @@ def compare_runs(run_dirs: list[Path], out: Path) -> str:
     if not runs:
         raise FileNotFoundError(f"no episodes.csv under {[str(d) for d in run_dirs]}")
     summaries = {name: summarise(rows) for name, rows in runs.items()}
-    overall = markdown_table({n: s["overall"] for n, s in summaries.items()}, "run")
+    overall = blocks_table({n: s["overall"] for n, s in summaries.items()}, "run")
     objects = sorted({o for s in summaries.values() for o in s["per_object"]})
     per_object = pd.DataFrame(
         {
@@ -263,7 +261,7 @@ def compare_runs(run_dirs: list[Path], out: Path) -> str:
         },
         index=objects,
     )
-    per_object = tables.markdown_table(per_object, dict.fromkeys(summaries, "{:.2f}"))
+    per_object = markdown_table(per_object, dict.fromkeys(summaries, "{:.2f}"))
     table = f"{overall}\nPCS_0.03 per object:\n\n{per_object}"
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.md").write_text(table)

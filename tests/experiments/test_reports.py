@@ -3,7 +3,7 @@ import os
 
 import pytest
 
-from wbvs_lightning.reports.training import training_summary, write_summary
+from wbvs_lightning.experiments.reports.training import training_summary, write_summary
 
 HEADER = ["step", "train/loss", "val/rot_err_median", "val/rot_err_mean", "val/rot_err_median/can"]
 

@@ -36,12 +36,11 @@ from typing import Any
 
 import yaml
 
+from .lightning import ParseOnlyCLI
+from .reports.sweeps import METRICS
+from .reports.training import validation_rows
+
 SWEEP_KEYS = ("name", "configs", "grid")
-SEED_KEY = "seed_everything"
-METRICS = ("rot_err_median", "rot_err_mean", "rot_acc_15deg", "identity_err_median")
-# the columns of index.csv that are not grid keys
-INDEX_COLUMNS = ("point", "status", *METRICS, "best_rot_err_median", "step", "feature_std")
-INDEX_COLUMNS += ("wall_s", "error", "run_dir", "command")
 
 
 class SweepError(ValueError):
@@ -176,7 +175,6 @@ def run_location_args(out: Path, sweep: Sweep, point: Point) -> list[str]:
 def check_command_lines(sweep: Sweep, out: Path) -> None:
     """Parse and instantiate every point's command line with the CLI (nothing is trained), so
     an unknown key or bad value fails before anything is launched."""
-    from .configs import ParseOnlyCLI
 
     warnings.filterwarnings("ignore", "LightningCLI's args parameter is intended")
     parser = None
@@ -228,7 +226,6 @@ def write_point_state(run_dir: Path, state: dict) -> None:
 def final_metrics(run_dir: Path) -> dict[str, float]:
     """The last validation of a run, its best median and the last training feature spread
     (which shows a collapse), from its ``metrics.csv``."""
-    from .reports.training import validation_rows
 
     path = run_dir / "metrics.csv"
     if not path.is_file():

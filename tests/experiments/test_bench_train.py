@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from wbvs_lightning.cli import lightning_cli, main
-from wbvs_lightning.models.benchmark import BenchmarkError, load_variants, variant_command
+from wbvs_lightning.experiments.bench_train import BenchmarkError, load_variants, variant_command
 
 ROOT = Path(__file__).resolve().parents[2]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
@@ -18,7 +18,7 @@ SHIPPED = ROOT / "sweeps" / "bench" / "train_speed.yaml"
 def test_every_shipped_variant_instantiates(label, tmp_path):
     overrides = load_variants(SHIPPED)[label].get("overrides", [])
     cli = lightning_cli(["-c", MAIN, f"--data.cache_dir={tmp_path}", *overrides], run=False)
-    assert cli.model.image_size == cli.datamodule.image_size
+    assert cli.model.recipe == cli.datamodule.recipe
 
 
 def test_bad_variants_files_name_the_problem(tmp_path):
@@ -35,7 +35,7 @@ def test_bad_variants_files_name_the_problem(tmp_path):
 
 def test_too_short_an_epoch_is_a_one_line_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        main(["bench-train", "-c", MAIN, "-c", TINY, f"--data.cache_dir={tmp_path}"])
+        main(["bench-train", "--", "-c", MAIN, "-c", TINY, f"--data.cache_dir={tmp_path}"])
     assert exit_info.value.code == 2
     assert "fewer than the 3 warm-up + 20 measured steps" in capsys.readouterr().err
 
@@ -43,12 +43,15 @@ def test_too_short_an_epoch_is_a_one_line_error(tmp_path, capsys):
 def test_variant_command_carries_threads_and_overrides(tmp_path):
     spec = {"overrides": ["--data.batch_size=8"], "threads": 1, "interop_threads": 1}
     command = variant_command(spec, ["-c", MAIN], 5, tmp_path / "out.json")
-    assert command[-5:] == [
-        "--data.batch_size=8",
+    assert command[4:] == [
         "--steps=5",
-        f"--json={tmp_path / 'out.json'}",
+        f"--json_out={tmp_path / 'out.json'}",
         "--threads=1",
-        "--interop-threads=1",
+        "--interop_threads=1",
+        "--",
+        "-c",
+        MAIN,
+        "--data.batch_size=8",
     ]
 
 
@@ -58,7 +61,7 @@ def test_two_variants_are_measured_in_one_table(tmp_path, capsys):
         yaml.safe_dump({"as configured": {}, "one thread": {"threads": 1}}, sort_keys=False)
     )
     main(
-        ["bench-train", "-c", MAIN, "-c", TINY, "--variants", str(path), "--steps", "2"]
+        ["bench-train", "--variants", str(path), "--steps", "2", "--", "-c", MAIN, "-c", TINY]
         + [f"--data.cache_dir={tmp_path / 'cache'}", "--data.train_pairs=32"]
     )
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("|")]

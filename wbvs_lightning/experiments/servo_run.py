@@ -10,12 +10,26 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..reports.servo import append_result, read_results, save_strip, write_reports
+from ..servo.controllers import (
+    DEFAULT_FINE,
+    HANDOVER_DEG,
+    HANDOVER_M,
+    HybridController,
+    LearnedController,
+    make_controller,
+)
+from ..servo.episodes import (
+    Episode,
+    EpisodeError,
+    check_joints,
+    episodes_to_json,
+    load_episodes,
+    resolve_episodes_path,
+)
+from ..servo.loop import DEFAULT_LOOP, LoopConfig, run_episode
 from ..sim.assets import AssetError, available_objects, load_objects, resolve_asset_root
-from ..sim.robot import PandaKinematics, PandaScene
-from .controllers import DEFAULT_FINE, HybridController, LearnedController, make_controller
-from .episodes import EpisodeError, check_joints, load_episodes, resolve_episodes_path
-from .loop import LoopConfig, run_episode
+from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
+from .reports.servo import append_result, read_results, save_strip, write_reports
 
 IDENTITY_FILE = "identity.json"
 
@@ -68,33 +82,38 @@ def check_identity(out: Path, identity: dict) -> None:
             )
 
 
+def save_episodes(path: Path, episodes: list[Episode], scene: RobotSceneConfig) -> None:
+    """Write an episodes file (``servo.episodes.load_episodes`` reads it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(episodes_to_json(episodes, scene), indent=1))
+
+
 def run_benchmark(
     controller_kind: str,
     episodes_file: str | Path,
     out: Path,
     checkpoint: str | Path | None = None,
     asset_root: str | None = None,
-    loop: LoopConfig | None = None,
+    loop: LoopConfig = DEFAULT_LOOP,
     strips: int = 1,
     progress: bool = True,
     objects: list[str] | None = None,
-    image_size: int | None = None,
+    wrist_image_size: int | None = None,
     fine: str = DEFAULT_FINE,
-    handover_deg: float = 10.0,
-    handover_m: float = 0.03,
+    handover_deg: float = HANDOVER_DEG,
+    handover_m: float = HANDOVER_M,
 ) -> dict:
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
-    scene's one wrist camera (``image_size`` overrides its size), saving a trajectory strip of
+    scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
     the first ``strips`` episodes of each object; rewrite the reports at the end. Everything is
     checked before the first episode runs."""
-    loop = loop or LoopConfig()
     source = resolve_episodes_path(episodes_file)
     try:
         known = available_objects(resolve_asset_root(asset_root))
     except AssetError:
         known = None  # only mesh paths can be served; load_objects says what is missing
     episodes, scene_config = load_episodes(source, known, objects)
-    scene_config = scene_config.with_image_size(image_size)
+    scene_config = scene_config.with_image_size(wrist_image_size)
     K = scene_config.K.numpy()
     controller = make_controller(controller_kind, checkpoint, K, fine, handover_deg, handover_m)
     learned = controller.coarse if isinstance(controller, HybridController) else controller
@@ -132,4 +151,4 @@ def run_benchmark(
     return write_reports(out, read_results(csv_path), controller.name)
 
 
-__all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark"]
+__all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark", "save_episodes"]

@@ -5,9 +5,8 @@ import time
 
 from torch.utils.data import DataLoader
 
-from ..sim.scene import RenderConfig
-from .datamodule import PairDataModule
-from .pairs import PairConfig
+from ..data.datamodule import PairDataModule
+from ..recipe import PairConfig, RenderConfig
 
 
 def measure_pairs_per_second(dm: PairDataModule, pairs: int, num_workers: int) -> float:

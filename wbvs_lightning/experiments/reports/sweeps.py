@@ -5,7 +5,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..sweep import INDEX_COLUMNS, SEED_KEY
+SEED_KEY = "seed_everything"
+METRICS = ("rot_err_median", "rot_err_mean", "rot_acc_15deg", "identity_err_median")
+# the columns of index.csv that are not grid keys
+INDEX_COLUMNS = ("point", "status", *METRICS, "best_rot_err_median", "step", "feature_std")
+INDEX_COLUMNS += ("wall_s", "error", "run_dir", "command")
 
 
 def copy_sweep_index(sweep_folder: Path, out: Path) -> Path:

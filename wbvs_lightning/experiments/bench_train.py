@@ -37,12 +37,12 @@ def load_variants(path: Path) -> dict[str, dict]:
 
 
 def variant_command(spec: dict, base_args: list[str], steps: int, out: Path) -> list[str]:
-    command = [sys.executable, "-m", "wbvs_lightning", "bench-train", *base_args]
-    command += [*spec.get("overrides", []), f"--steps={steps}", f"--json={out}"]
+    command = [sys.executable, "-m", "wbvs_lightning", "bench-train", f"--steps={steps}"]
+    command.append(f"--json_out={out}")
     for key in ("threads", "interop_threads"):
         if spec.get(key) is not None:
-            command.append(f"--{key.replace('_', '-')}={spec[key]}")
-    return command
+            command.append(f"--{key}={spec[key]}")
+    return [*command, "--", *base_args, *spec.get("overrides", [])]
 
 
 def compare_variants(path: Path, base_args: list[str], steps: int) -> str:

@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from wbvs_lightning.cli import main
-from wbvs_lightning.configs import ParseOnlyCLI
-from wbvs_lightning.sweep import (
+from wbvs_lightning.experiments.lightning import ParseOnlyCLI
+from wbvs_lightning.experiments.sweep import (
     SweepError,
     check_command_lines,
     load_sweep,
@@ -18,7 +18,7 @@ from wbvs_lightning.sweep import (
     wandb_definition,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SWEEP_FILES = sorted(
     p for p in (ROOT / "sweeps").glob("*.yaml") if "sweep" in yaml.safe_load(p.read_text())
 )

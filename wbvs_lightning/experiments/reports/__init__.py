@@ -23,7 +23,7 @@ RESULTS_ENV = "WBVS_RESULTS"
 
 def results_dir() -> Path:
     """``$WBVS_RESULTS`` if set, else ``results/`` of this repository."""
-    return Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[2] / "results")
+    return Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[3] / "results")
 
 
 __all__ = [

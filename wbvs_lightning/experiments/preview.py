@@ -5,18 +5,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim.scene import RenderConfig
-from .pairs import PairConfig, views_to_pair
-from .sources import OnlineSource
+from ..data.pairs import views_to_pair
+from ..data.sources import OnlineSource
+from ..recipe import PairConfig, RenderConfig
+from ..sim.assets import load_objects
 
 
 def save_contact_sheet(
     out: Path,
     object_ids: list[str],
-    asset_root: str | None = None,
-    image_size: int = 128,
-    pairs_per_object: int = 1,
-    seed: int = 0,
+    asset_root: str | None,
+    image_size: int,
+    pairs_per_object: int,
+    seed: int,
 ) -> Path:
     """Render ``pairs_per_object`` wide-baseline pairs per object and save, per pair, the raw
     source and target views and their centred versions, with the relative rotation angle."""
@@ -24,8 +25,6 @@ def save_contact_sheet(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..sim.assets import load_objects
 
     assets = load_objects(object_ids, asset_root)
     render = RenderConfig(image_size=image_size)

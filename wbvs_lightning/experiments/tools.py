@@ -1,0 +1,344 @@
+"""The project's tools, one function each: ``python -m wbvs_lightning <tool>`` builds its options
+from the function's signature and docstring (jsonargparse), so every default is set here once,
+and every tool takes ``--config <yaml>`` and ``--print_config``. A tool prints what it made."""
+
+import json
+from pathlib import Path
+
+import torch
+import yaml
+
+from ..data.datamodule import DEFAULT_OBJECTS
+from ..data.folders import export_views as export_view_folders
+from ..servo.controllers import CONTROLLERS, DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
+from ..servo.episodes import BASELINE_DEG, CANDIDATES, generate_episodes
+from ..servo.fine import FINE_STAGES
+from ..servo.loop import DEFAULT_LOOP, LoopConfig
+from ..sim.assets import is_mesh_path, load_objects
+from ..sim.robot import PandaKinematics, RobotSceneConfig
+from . import bench_data as data_benchmark
+from .bench_train import compare_variants, measure_training_throughput
+from .lightning import lightning_cli
+from .preview import save_contact_sheet
+from .reports import copy_sweep_index, markdown_table, sweep_table
+from .reports.servo import compare_runs
+from .reports.training import training_summary, write_summary
+from .servo_run import default_out, run_benchmark, save_episodes
+from .sweep import SweepError, check_command_lines, load_sweep, run_sweep, wandb_definition
+
+
+def preview(
+    out: Path = Path("results/data_preview.png"),
+    objects: list[str] = DEFAULT_OBJECTS,
+    asset_root: str | None = None,
+    image_size: int = 128,
+    pairs_per_object: int = 1,
+    seed: int = 0,
+) -> None:
+    """Save a contact sheet of raw and centred pairs.
+
+    Args:
+        out: the PNG to write.
+        objects: YCB ids or mesh files.
+        asset_root: folder of the YCB meshes (default ``$WBVS_YCB_ROOT`` or shared/assets/ycb).
+        image_size: px of each tile.
+        pairs_per_object: rows per object.
+        seed: the views' seed.
+    """
+    saved = save_contact_sheet(out, objects, asset_root, image_size, pairs_per_object, seed)
+    print(f"saved {saved}")
+
+
+def bench_data(
+    sizes: list[int] = [224, 128],  # noqa: B006 (never mutated; the signature is the CLI)
+    objects: list[str] = ["003_cracker_box", "006_mustard_bottle"],  # noqa: B006
+    pairs: int = 64,
+    workers: list[int] = [0, 2],  # noqa: B006
+    views_per_object: int = 64,
+) -> None:
+    """Print rendered pairs per second, online and from a bank.
+
+    Args:
+        sizes: image sizes (px) measured.
+        objects: YCB ids rendered.
+        pairs: pairs drawn per measurement.
+        workers: DataLoader worker counts measured.
+        views_per_object: size of the measured bank.
+    """
+    data_benchmark.run(sizes, objects, pairs, workers, views_per_object)
+
+
+def bench_train(
+    fit_args: list[str] = [],  # noqa: B006
+    steps: int = 20,
+    variants: Path | None = None,
+    threads: int | None = None,
+    interop_threads: int | None = None,
+    json_out: Path | None = None,
+) -> None:
+    """Print training pairs per second: data only, model only, end to end.
+
+    Args:
+        fit_args: the fit's LightningCLI arguments, given after ``--``
+            (``bench-train --steps 20 -- -c sweeps/centering.yaml --data.batch_size=64``).
+        steps: optimiser steps measured.
+        variants: YAML of ``label: {overrides: [...], threads: N, interop_threads: N}``; each
+            is measured in its own process and one table compares them.
+        threads: ``torch.set_num_threads``.
+        interop_threads: ``torch.set_num_interop_threads``.
+        json_out: also write the rates here.
+    """
+    if not fit_args:
+        raise ValueError(
+            "bench-train needs the fit's arguments after -- (e.g. -- -c sweeps/centering.yaml)"
+        )
+    if variants is not None:
+        print(compare_variants(variants, fit_args, steps))
+        return
+    if threads is not None:
+        torch.set_num_threads(threads)
+    if interop_threads is not None:
+        torch.set_num_interop_threads(interop_threads)
+    cli = lightning_cli(fit_args, run=False)
+    rates = measure_training_throughput(cli.model, cli.datamodule, steps)
+    data = cli.datamodule
+    rates |= {"image_size": data.image_size, "batch": data.batch_size}
+    rates |= {
+        "threads": torch.get_num_threads(),
+        "interop_threads": torch.get_num_interop_threads(),
+    }
+    print(
+        f"device={rates['device']} image_size={data.image_size} batch={data.batch_size} "
+        f"threads={rates['threads']}/{rates['interop_threads']}"
+    )
+    for key in ("data_only", "model_only", "end_to_end"):
+        print(f"  {key:<11} {rates[key]:8.1f} pairs/s  {2 * rates[key]:8.1f} img/s")
+    if json_out is not None:
+        json_out.write_text(json.dumps(rates))
+
+
+def report_training(
+    names: list[str], runs_dir: Path = Path("runs"), out: Path = Path("results/training")
+) -> None:
+    """Summarise runs/<name> (and runs/init_<name>, a warm start's first phase, if there is
+    one) into results/training/summary.{md,csv}.
+
+    Args:
+        names: logger names of the runs.
+        runs_dir: where the runs are.
+        out: folder of the summary.
+    """
+    write_summary(training_summary(runs_dir, names), out)
+    print((out / "summary.md").read_text())
+
+
+def servo(
+    *,
+    controller: str,
+    ckpt: str | None = None,
+    episodes: str = "ycb6.json",
+    out: Path | None = None,
+    wrist_image_size: int | None = None,
+    fine: str = DEFAULT_FINE,
+    handover_deg: float = HANDOVER_DEG,
+    handover_m: float = HANDOVER_M,
+    loop: LoopConfig = DEFAULT_LOOP,
+    objects: list[str] | None = None,
+    asset_root: str | None = None,
+) -> None:
+    """Closed-loop servo benchmark of a controller over an episodes file.
+
+    Args:
+        controller: one of ours+vs, ours, rpr+vs, rpr, abs+vs, abs, ibvs, features,
+            photometric, oracle.
+        ckpt: checkpoint of a fit run (ours, rpr, abs and their +vs).
+        episodes: episodes JSON (or a packaged name).
+        out: default results/servo/<controller>[_<checkpoint's run>]_<episodes>.
+        wrist_image_size: the wrist camera's px (default: the episodes file's).
+        fine: the fine stage of a +vs controller.
+        handover_deg: a +vs controller hands over to the fine stage below this rotation...
+        handover_m: ...and this translation of its coarse estimate.
+        loop: the servo loop's settings.
+        objects: only these objects' episodes.
+        asset_root: folder of the YCB meshes.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller={controller!r} must be one of {', '.join(CONTROLLERS)}")
+    if fine not in FINE_STAGES:
+        raise ValueError(f"fine={fine!r} must be one of {', '.join(FINE_STAGES)}")
+    out = out or default_out(controller, episodes, ckpt)
+    run_benchmark(
+        controller,
+        episodes,
+        out,
+        ckpt,
+        asset_root,
+        loop,
+        objects=objects,
+        wrist_image_size=wrist_image_size,
+        fine=fine,
+        handover_deg=handover_deg,
+        handover_m=handover_m,
+    )
+    print((out / "table.md").read_text())
+    print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")
+
+
+def make_episodes(
+    *,
+    out: Path,
+    objects: list[str] = DEFAULT_OBJECTS,
+    per_object: int = 8,
+    seed: int = 0,
+    baseline_deg: tuple[float, float] = BASELINE_DEG,
+    candidates: int = CANDIDATES,
+    overwrite: bool = False,
+    asset_root: str | None = None,
+) -> None:
+    """Generate a seeded, reachable wide-baseline episodes file.
+
+    Args:
+        out: the episodes JSON to write.
+        objects: YCB ids or mesh files.
+        per_object: episodes per object.
+        seed: the file's seed.
+        baseline_deg: the start-to-target rotation's range (low, high).
+        candidates: camera poses tried per object.
+        overwrite: replace an existing out.
+        asset_root: folder of the YCB meshes.
+    """
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
+    objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects]
+    assets = load_objects(objects, asset_root)
+    scene = RobotSceneConfig()
+    made = generate_episodes(
+        objects,
+        {object_id: asset.center for object_id, asset in zip(objects, assets, strict=True)},
+        per_object,
+        scene,
+        PandaKinematics(),
+        seed,
+        baseline_deg=tuple(baseline_deg),
+        candidates=candidates,
+    )
+    save_episodes(out, made, scene)
+    print(f"wrote {len(made)} episodes to {out}")
+
+
+def export_views(
+    *,
+    out: Path,
+    objects: list[str] = DEFAULT_OBJECTS,
+    views_per_object: int = 100,
+    image_size: int = 128,
+    seed: int = 0,
+    asset_root: str | None = None,
+    cache_dir: str = "runs/cache",
+    overwrite: bool = False,
+) -> None:
+    """Render a view bank and write it as views folders (transforms.json).
+
+    Args:
+        out: one folder per object goes here.
+        objects: YCB ids or mesh files.
+        views_per_object: views rendered per object.
+        image_size: px of the views.
+        seed: the bank's seed.
+        asset_root: folder of the YCB meshes.
+        cache_dir: where the bank is rendered.
+        overwrite: replace existing folders.
+    """
+    folders = export_view_folders(
+        out, objects, views_per_object, image_size, seed, asset_root, cache_dir, overwrite
+    )
+    for folder in folders:
+        print(f"wrote {folder}/transforms.json")
+
+
+def report_servo(runs: list[Path], out: Path = Path("results/servo")) -> None:
+    """Compare servo runs: Table I markdown and a PCS plot of them all.
+
+    Args:
+        runs: servo run folders.
+        out: where summary.md and pcs.png go.
+    """
+    print(compare_runs(runs, out))
+
+
+def sweep(
+    file: Path,
+    add_config: list[str] = [],  # noqa: B006
+    set: list[str] = [],  # noqa: A002, B006
+    out: Path = Path("runs/sweeps"),
+    jobs: int = 1,
+    dry_run: bool = False,
+    wandb_export: Path | None = None,
+) -> None:
+    """Run a sweep file's grid of fits locally (or export it as a wandb sweep).
+
+    Args:
+        file: a YAML in sweeps/ with a top-level sweep: key.
+        add_config: fit configs appended to every point.
+        set: KEY=VALUE: replace a grid key's values (VALUE a YAML list or scalar) or set a key
+            everywhere.
+        out: where the sweep's runs and index go.
+        jobs: points run at the same time.
+        dry_run: check and print, run nothing.
+        wandb_export: write a wandb sweep YAML, run nothing.
+    """
+    definition = load_sweep(file, add_config, set)
+    if jobs < 1:
+        raise SweepError(f"--jobs={jobs} must be >= 1")
+    if wandb_export:
+        check_command_lines(definition, out)
+        wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
+        print(
+            f"wrote {wandb_export}; start it with `wandb sweep {wandb_export}` and "
+            "run `wandb agent <sweep id>` from the repository root of each machine"
+        )
+        return
+    if dry_run:
+        check_command_lines(definition, out)
+        for point in definition.points():
+            print(f"{point.name}: fit {' '.join(definition.fit_args(point))}")
+        return
+
+    def report(row: dict) -> None:
+        median = row.get("rot_err_median", float("nan"))
+        print(f"[{row['status']}] {row['point']} val median {median:.1f} deg {row['error']}")
+
+    rows = run_sweep(definition, out, jobs, on_point=report)
+    failed = [row["point"] for row in rows if row["status"] != "finished"]
+    print(f"index: {out / definition.name}/index.csv ({len(rows) - len(failed)} finished)")
+    if failed:
+        raise SystemExit(
+            f"not finished: {', '.join(failed)} (run the same command again to resume)"
+        )
+
+
+def report_sweep(sweeps: list[Path], out: Path = Path("results/ablations")) -> None:
+    """Copy sweep indexes into results/ablations and print their seed-mean tables.
+
+    Args:
+        sweeps: sweep folders (with index.csv).
+        out: where the copies go.
+    """
+    for folder in sweeps:
+        copied = copy_sweep_index(folder, out)
+        print(f"## {folder.name} ({copied})\n\n{markdown_table(sweep_table(copied))}")
+
+
+# command name -> tool; ``python -m wbvs_lightning <name> --help`` shows its options
+TOOLS = {
+    "preview": preview,
+    "bench-data": bench_data,
+    "bench-train": bench_train,
+    "report-training": report_training,
+    "servo": servo,
+    "make-episodes": make_episodes,
+    "export-views": export_views,
+    "report-servo": report_servo,
+    "sweep": sweep,
+    "report-sweep": report_sweep,
+}
