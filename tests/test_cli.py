@@ -341,3 +341,30 @@ def test_a_run_killed_and_resumed_ends_as_an_uninterrupted_one(tmp_path):
     assert resumed_metric == pytest.approx(metric, abs=1e-4)
     for key, value in weights.items():
         torch.testing.assert_close(resumed_weights[key], value, atol=1e-5, rtol=1e-4)
+
+
+def test_ctrl_c_is_one_line_and_exit_130_also_after_lightnings_own_shutdown(monkeypatch, capsys):
+    """Lightning answers Ctrl-C in a fit with a graceful shutdown and ``sys.exit(1)``; the
+    command line turns that, as any interrupt, into one line saying what was kept."""
+    from wbvs_lightning import cli
+
+    def interrupted_fit(argv):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            sys.exit(1)
+
+    def interrupted_tool(name, argv):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "lightning_cli", interrupted_fit)
+    monkeypatch.setattr(cli, "run_tool", interrupted_tool)
+    for argv, words in (
+        (["fit", "-c", MAIN], "checkpoints saved so far are kept"),
+        (["sweep", "x.yaml"], "finished points are kept in the sweep's index.csv"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main(argv)
+        assert exit_info.value.code == 130
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("interrupted: ") and words in lines[0]

@@ -1,7 +1,13 @@
 """Bad inputs a user can make: each is one line ``error: ...`` on stderr and exit status 2,
 before any long work; ``--debug`` keeps the traceback."""
 
+import contextlib
+import fcntl
+import io
 import json
+import os
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -74,7 +80,38 @@ def files(tmp_path: Path) -> dict[str, Path]:
         "far_joints": first("q_start", [9.0] * 7),
     }
     made = {name: broken_episodes(tmp_path, name, change) for name, change in episodes.items()}
+    for name, content in {"list": [1, 2], "number": 3}.items():
+        made[f"episodes_{name}"] = tmp_path / f"episodes_{name}.json"
+        made[f"episodes_{name}"].write_text(json.dumps(content))
+    made["episodes_dict"] = broken_episodes(
+        tmp_path, "episodes_dict", lambda c: c.update(episodes={})
+    )
+    made["text_id"] = broken_episodes(
+        tmp_path, "text_id", lambda c: c["episodes"][0].__setitem__("id", "abc")
+    )
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    zero = tmp_path / "zero.ckpt"
+    zero.write_bytes(b"")
+    rpr = tmp_path / "rpr.ckpt"
+    torch.save({"hyper_parameters": {"_class_path": "wbvs_lightning.models.RPRModule"}}, rpr)
+    twice = tmp_path / "twice.yaml"
+    twice.write_text(yaml.safe_dump({"sweep": {"configs": [MAIN, TINY], "grid": {SEED: [0, 0]}}}))
+    untextured = textured_box(tmp_path / "lost_texture" / "box.obj")
+    for image in untextured.parent.glob("*.png"):
+        image.unlink()
+    no_links = tmp_path / "no_links.urdf"
+    no_links.write_text('<robot name="empty"></robot>')
+    (tmp_path / "held").mkdir()
     return {
+        "a_file": a_file,
+        "zero": zero,
+        "rpr": rpr,
+        "twice": twice,
+        "untextured": untextured,
+        "no_links": no_links,
+        "held": tmp_path / "held",
+        "folder": tmp_path,
         "empty": empty,
         "not_json": not_json,
         "foreign": foreign,
@@ -88,6 +125,19 @@ def files(tmp_path: Path) -> dict[str, Path]:
         "mm_mesh": textured_box(tmp_path / "mm.glb", extents=(80, 50, 120)),
         **made,
     }
+
+
+SEED = "seed_everything"
+
+
+@contextlib.contextmanager
+def another_run_holding(folder: Path):
+    """The lock of a run in progress on ``folder`` (an ``flock`` on another open file)."""
+    with open(folder / ".lock", "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        lock.write("12345")
+        lock.flush()
+        yield
 
 
 def servo_oracle(episodes: str) -> list[str]:
@@ -167,31 +217,178 @@ CASES = {
     "sweep with an empty grid": (["sweep", "{empty_grid}"], "sweep.grid is empty"),
     "sweep with an unknown key": (["sweep", "{unknown_grid}"], "lambda_gep"),
     "sweep with a bad value": (["sweep", "{unknown_grid}", "--jobs", "0"], "--jobs=0"),
+    # second round: concurrency, files, limits, meaningless runs
+    "servo into a folder another run holds": (
+        ["servo", "--controller", "oracle", "--out", "{held}"],
+        "is in use by process 12345",
+    ),
+    "episodes file a JSON list": (servo_oracle("{episodes_list}"), "holds a JSON list"),
+    "episodes file a number": (servo_oracle("{episodes_number}"), "holds a JSON int"),
+    "episodes not a list": (servo_oracle("{episodes_dict}"), "'episodes' must be a list"),
+    "episode id not an integer": (servo_oracle("{text_id}"), "the id must be an integer"),
+    "episodes file a directory": (servo_oracle("{folder}"), "is a directory"),
+    "servo out at a file": (
+        ["servo", "--controller", "oracle", "--out", "{a_file}"],
+        "is not a writable folder",
+    ),
+    "servo out under a file": (
+        ["servo", "--controller", "oracle", "--out", "{a_file}/run"],
+        "is not a writable folder",
+    ),
+    "servo out unwritable": (
+        ["servo", "--controller", "oracle", "--out", "/proc/wbvs_run"],
+        "is not a writable folder",
+    ),
+    "servo checkpoint a directory": (
+        ["servo", "--controller", "ours", "--ckpt", "{folder}"],
+        "is a directory",
+    ),
+    "servo checkpoint of 0 bytes": (
+        ["servo", "--controller", "ours", "--ckpt", "{zero}"],
+        "is empty",
+    ),
+    "servo negative hand-over": (
+        ["servo", "--controller", "oracle", "--handover-deg", "-5"],
+        "handover_deg=-5.0, handover_m=0.03: both must be > 0",
+    ),
+    "servo unknown controller": (["servo", "--controller", "nothing"], "controller='nothing'"),
+    "servo unknown fine stage": (
+        ["servo", "--controller", "oracle", "--fine", "nothing"],
+        "fine='nothing'",
+    ),
+    "servo with 0 loop steps": (
+        ["servo", "--controller", "oracle", "--loop.max_steps", "0"],
+        "max_steps=0 must be >= 1",
+    ),
+    "servo with a gain above 1": (
+        ["servo", "--controller", "oracle", "--loop.coarse_gain", "2"],
+        "coarse_gain=2.0 must lie in (0, 1]",
+    ),
+    "servo with no back-off": (
+        ["servo", "--controller", "oracle", "--loop.backoff", "[]"],
+        "must be fractions in (0, 1]",
+    ),
+    "servo with a Panda URDF without links": (
+        ["servo", "--controller", "oracle"],
+        "is not a URDF of the Panda",
+        {"WBVS_PANDA_URDF": "{no_links}"},
+    ),
+    "fit that trains nothing": (fit("--trainer.max_steps=0"), "train nothing"),
+    "fit resuming a missing checkpoint": (fit("--ckpt_path=/nowhere.ckpt"), "not found"),
+    "fit resuming a 0-byte checkpoint": (fit("--ckpt_path={zero}"), "is empty"),
+    "fit resuming another model's checkpoint": (
+        fit("--ckpt_path={rpr}"),
+        "holds a RPRModule, but this run's model is EquivariantModule",
+    ),
+    "fit at 4096 px": (fit("--data.render.image_size=4096"), "at most 2048"),
+    "fit with a bank larger than memory": (
+        fit("--data.views_per_object=100000000"),
+        "use fewer views",
+    ),
+    "supersample 0": (fit("--data.render.supersample=0"), "supersample"),
+    "mesh with its texture image missing": (
+        fit("--data.objects=[{untextured}]"),
+        "which is missing",
+    ),
+    "make-episodes a million per object": (
+        ["make-episodes", "--out", "{folder}/e.json", "--per-object", "1000000"],
+        "per_object=1000000 must lie in 1..500",
+    ),
+    "make-episodes 0 per object": (
+        ["make-episodes", "--out", "{folder}/e.json", "--per-object", "0"],
+        "per_object=0 must lie in 1..500",
+    ),
+    "make-episodes negative per object": (
+        ["make-episodes", "--out", "{folder}/e.json", "--per-object", "-3"],
+        "per_object=-3 must lie in 1..500",
+    ),
+    "make-episodes reversed baseline": (
+        ["make-episodes", "--out", "{folder}/e.json", "--baseline-deg", "150", "30"],
+        "must be LOW HIGH with 0 <= LOW < HIGH <= 180",
+    ),
+    "make-episodes baseline above 180": (
+        ["make-episodes", "--out", "{folder}/e.json", "--baseline-deg", "170", "200"],
+        "must be LOW HIGH with 0 <= LOW < HIGH <= 180",
+    ),
+    "make-episodes one candidate": (
+        ["make-episodes", "--out", "{folder}/e.json", "--candidates", "1"],
+        "candidates=1 must be at least 2",
+    ),
+    "make-episodes out a directory": (["make-episodes", "--out", "{folder}"], "is a directory"),
+    "make-episodes unknown object": (
+        ["make-episodes", "--out", "{folder}/e.json", "--objects", "999_foo"],
+        "999_foo",
+    ),
+    "export-views out at a file": (
+        ["export-views", "--out", "{a_file}", "--objects", "003_cracker_box"],
+        "is not a writable folder",
+    ),
+    "sweep with a value twice": (["sweep", "{twice}"], "lists 0 twice"),
+    "report-training of no run": (
+        ["report-training", "nothing", "--runs-dir", "{folder}"],
+        "no version_* folder",
+    ),
+    "bench-train without a fit": (["bench-train", "--steps", "2"], "needs the fit's arguments"),
+    "arguments after -- for a tool without a fit": (
+        ["report-servo", "{folder}", "--", "-c", "x.yaml"],
+        "takes no arguments after --",
+    ),
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_a_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(ROOT)
-    argv, expected = CASES[case]
+@contextlib.contextmanager
+def environment(values: dict[str, str]):
+    saved = {key: os.environ.get(key) for key in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key)
+            else:
+                os.environ[key] = value
+
+
+def run_case(case: str, tmp_path: Path) -> tuple[list[str], int, list[str]]:
+    """The command line of ``case`` (files made under ``tmp_path``), its exit status and the
+    lines it printed on stderr, run in-process from the repository root."""
+    argv, _, *env = CASES[case]
     paths = files(tmp_path)
     argv = [arg.format(**paths) for arg in argv]
     if argv[0] == "fit":
         argv += [f"--data.cache_dir={tmp_path / 'cache'}", f"--trainer.default_root_dir={tmp_path}"]
-    if argv[0] == "servo":
+    if argv[0] == "servo" and "--out" not in argv:
         argv += ["--out", str(tmp_path / "servo")]
     if argv[0] == "sweep":
         argv += ["--out", str(tmp_path / "sweeps")]
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
-    assert exit_info.value.code == 2, lines
+    held = "{held}" in CASES[case][0]
+    holder = another_run_holding(paths["held"]) if held else contextlib.nullcontext()
+    variables = {key: value.format(**paths) for key, value in (env[0] if env else {}).items()}
+    stderr, cwd = io.StringIO(), os.getcwd()
+    os.chdir(ROOT)
+    try:
+        with holder, environment(variables), contextlib.redirect_stderr(stderr):
+            try:
+                main(argv)
+                code = 0
+            except SystemExit as exit_info:
+                code = exit_info.code
+    finally:
+        os.chdir(cwd)
+    return argv, code, [line for line in stderr.getvalue().splitlines() if line.strip()]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_bad_input_is_one_line_and_exit_2(case, tmp_path):
+    _, code, lines = run_case(case, tmp_path)
+    assert code == 2, lines
     assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    assert expected in lines[0]
+    assert CASES[case][1] in lines[0]
 
 
 def test_the_matrix_has_every_kind_of_bad_input():
-    assert len(CASES) >= 25
+    assert len(CASES) >= 70
 
 
 def test_debug_keeps_the_traceback(tmp_path):
@@ -200,5 +397,82 @@ def test_debug_keeps_the_traceback(tmp_path):
 
 
 def test_the_errors_page_lists_every_case():
+    from tests.test_estimator import API_CASES
+
     page = (ROOT / "docs" / "errors.md").read_text()
-    assert [case for case in CASES if f"| {case} |" not in page] == []
+    assert [case for case in [*CASES, *API_CASES] if f"| {case} |" not in page] == []
+
+
+PAGE_HEAD = """# Bad inputs and what they get
+
+Each is a case of `tests/test_errors.py` (which checks one line on stderr and exit status 2);
+`{name}` stands for a file the test makes. This page is generated from the cases:
+`.venv/bin/python -m tests.test_errors` rewrites it. `--debug` (or `WBVS_DEBUG=1`) keeps the
+traceback; Ctrl-C in a command prints one line `interrupted: <what was kept and how to go on>`
+and exits with status 130.
+
+| input | command | the line |
+|---|---|---|
+"""
+
+
+API_HEAD = """
+## The Python API
+
+Each is a case of `tests/test_estimator.py`: `relative_pose` of two rendered views with the one
+input changed raises one `ValueError` (the message below); `next_camera_pose` also refuses a
+`T_world_cam` that is not rigid (`2 * np.eye(4)`, a NaN, a 3x3).
+
+| input | the ValueError |
+|---|---|
+"""
+
+
+def api_rows(folder: Path) -> list[str]:
+    """The API cases' messages, from a tiny model trained under ``folder``."""
+    import numpy as np
+
+    import wbvs_lightning
+    from tests.test_cli import fit
+    from tests.test_estimator import API_CASES, bad_inputs
+    from wbvs_lightning.sim.assets import load_objects
+    from wbvs_lightning.sim.scene import ObjectRenderer
+
+    estimator = wbvs_lightning.load(fit(folder) / "checkpoints" / "last.ckpt")
+    renderer = ObjectRenderer(load_objects(["003_cracker_box"]), estimator.render)
+    rng = np.random.default_rng(5)
+    a, b = (renderer.sample_view(0, rng) for _ in range(2))
+    K = estimator.render.render_K.numpy().astype(np.float64)
+    cases = bad_inputs(a, K)
+    rows = []
+    for case in API_CASES:
+        arguments = dict(image_a=a.rgb, mask_a=a.mask, image_b=b.rgb, mask_b=b.mask, K=K)
+        try:
+            estimator.relative_pose(**(arguments | {"distance_a": 0.5} | cases[case][0]))
+            message = "(accepted)"
+        except ValueError as error:
+            message = str(error).replace("|", "\\|")
+        rows.append(f"| {case} | `{message}` |")
+    return rows
+
+
+def errors_page() -> str:
+    """``docs/errors.md``: every case's command and the line it prints now."""
+    rows = []
+    for case, (argv, _, *env) in CASES.items():
+        with tempfile.TemporaryDirectory() as folder:
+            _, _, lines = run_case(case, Path(folder))
+            line = (lines or ["(nothing)"])[0].replace(f"{folder}/", "").replace(folder, ".")
+        variables = [f"{key}={value}" for key, value in (env[0] if env else {}).items()]
+        command = " ".join([*variables, *argv]).replace(f"{ROOT}/", "")
+        line = line.replace(f"{ROOT}/", "").replace("|", "\\|")
+        rows.append(f"| {case} | `{command}` | `{line}` |")
+    with tempfile.TemporaryDirectory() as folder:
+        api = api_rows(Path(folder))
+    return PAGE_HEAD + "\n".join(rows) + "\n" + API_HEAD + "\n".join(api) + "\n"
+
+
+if __name__ == "__main__":
+    page = ROOT / "docs" / "errors.md"
+    page.write_text(errors_page())
+    print(f"wrote {page}", file=sys.stderr)

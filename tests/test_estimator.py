@@ -121,3 +121,68 @@ def test_the_readme_example_runs_as_written(checkpoint, tmp_path, monkeypatch):
     np.testing.assert_allclose(
         scope["T_a_b"][:3, :3] @ scope["T_a_b"][:3, :3].T, np.eye(3), atol=1e-6
     )
+
+
+def bad_inputs(view, K):
+    """Each wrong input of the API and the words of its one-line ValueError."""
+    rgb = view.rgb
+    big = np.zeros((2 * rgb.shape[0], 2 * rgb.shape[1], 3), np.uint8)
+    big_mask = np.ones(big.shape[:2], bool)
+    nan = rgb.astype(np.float32) / 255
+    nan[0, 0, 0] = np.nan
+    rank2 = K.copy()
+    rank2[2] = 0
+    with_nan = K.copy()
+    with_nan[0, 2] = np.nan
+    return {
+        "float 0-255": ({"image_a": rgb.astype(np.float32)}, "divide 0-255 values by 255"),
+        "NaN image": ({"image_a": nan}, "NaN or inf"),
+        "negative distance": ({"distance_a": -0.5}, "must be finite and > 0"),
+        "zero distance": ({"distance_a": 0.0}, "must be finite and > 0"),
+        "NaN distance": ({"distance_a": float("nan")}, "must be finite and > 0"),
+        "inf distance": ({"distance_a": float("inf")}, "must be finite and > 0"),
+        "string distance": ({"distance_a": "1"}, "pass a positive number of metres"),
+        "one K for two sizes": ({"image_b": big, "mask_b": big_mask}, "pass K_b"),
+        "K all zeros": ({"K": np.zeros((3, 3))}, "finite pinhole matrix"),
+        "K of rank 2": ({"K": rank2}, "finite pinhole matrix"),
+        "K with a NaN": ({"K": with_nan}, "finite pinhole matrix"),
+        "K of another image size": ({"K": 3 * K * [[1], [1], [1 / 3]]}, "principal point"),
+    }
+
+
+API_CASES = ["float 0-255", "NaN image", "negative distance", "zero distance", "NaN distance"]
+API_CASES += ["inf distance", "string distance", "one K for two sizes", "K all zeros"]
+API_CASES += ["K of rank 2", "K with a NaN", "K of another image size"]
+
+
+@pytest.mark.parametrize("case", API_CASES)
+def test_a_wrong_input_is_a_one_line_value_error_not_a_wrong_pose(estimator, views, case):
+    K = estimator.render.render_K.numpy().astype(np.float64)
+    cases = bad_inputs(views[0], K)
+    assert list(cases) == API_CASES
+    change, words = cases[case]
+    arguments = {
+        "image_a": views[0].rgb,
+        "mask_a": views[0].mask,
+        "image_b": views[1].rgb,
+        "mask_b": views[1].mask,
+        "K": K,
+        "distance_a": 0.5,
+    } | change
+    with pytest.raises(ValueError, match=re.escape(words)) as error:
+        estimator.relative_pose(**arguments)
+    assert "\n" not in str(error.value)
+
+
+def test_next_camera_pose_refuses_a_non_rigid_camera_pose(estimator, views):
+    view = views[0]
+    for pose in (2 * np.eye(4), np.full((4, 4), np.nan), np.eye(3)):
+        with pytest.raises(ValueError, match="rigid"):
+            estimator.next_camera_pose(view.rgb, view.mask, view.rgb, view.mask, pose, 0.5)
+
+
+def test_float_images_in_0_1_answer_as_their_uint8(estimator, views):
+    a, b = views[0], views[1]
+    as_uint8 = estimator.relative_pose(a.rgb, a.mask, b.rgb, b.mask, distance_a=0.5)
+    as_float = estimator.relative_pose(a.rgb / 255.0, a.mask, b.rgb / 255.0, b.mask, distance_a=0.5)
+    np.testing.assert_allclose(as_float, as_uint8, atol=1e-6)

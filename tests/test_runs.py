@@ -50,7 +50,7 @@ def test_a_checkpoint_of_an_older_version_uses_its_run_config(trained, tmp_path)
 def test_a_checkpoint_from_before_the_one_recipe_loads_with_its_datas_recipe(trained, tmp_path):
     """Models once kept ``image_size`` and ``centred`` for their recipe; such a checkpoint
     loads with the recipe of its data's render and pair settings, and the same weights."""
-    _, run = trained
+    source, run = trained
     state = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     saved = state["hyper_parameters"]
     recipe = saved.pop("recipe")
@@ -61,6 +61,11 @@ def test_a_checkpoint_from_before_the_one_recipe_loads_with_its_datas_recipe(tra
     assert loaded.model.recipe == InputRecipe(32, 1, 45.0, True, 0.6, True) == loaded.recipe
     for key, value in loaded.model.state_dict().items():
         assert torch.equal(value, state["state_dict"][key]), key
+    resumed = lightning_cli(
+        ["fit", "-c", MAIN, "-c", TINY, *run_args(tmp_path), "--data.pair.object_size=0.6"]
+        + [f"--data.cache_dir={source / 'cache'}", "--trainer.max_steps=4", f"--ckpt_path={old}"]
+    )
+    assert resumed.trainer.global_step == 4
 
 
 def test_missing_truncated_and_foreign_checkpoints_are_refused(trained, tmp_path):

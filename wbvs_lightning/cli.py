@@ -8,6 +8,7 @@
 
 import inspect
 import json
+import logging
 import os
 import sys
 import typing
@@ -18,6 +19,7 @@ from jsonargparse import ActionConfigFile, ActionYesNo, ArgumentError, ArgumentP
 
 from .experiments.lightning import LIGHTNING_COMMANDS, lightning_cli
 from .experiments.tools import TOOLS
+from .files import LockedError
 from .sim.assets import AssetError
 
 __all__ = ["lightning_cli", "main", "tool_parser"]
@@ -32,7 +34,8 @@ def _summary(function) -> str:
 def tool_parser(name: str) -> ArgumentParser:
     """The options of tool ``name``, from its function's signature and docstring: a parameter
     without a default is positional, or a required option if keyword-only; a list takes
-    several values (``--objects a b``); a bool is a flag (``--overwrite`` / ``--no_overwrite``);
+    several values (``--objects a b``), a fixed tuple its count (``--baseline_deg 30 150``); a
+    bool is a flag (``--overwrite`` / ``--no_overwrite``);
     a dataclass gives nested options (``--loop.max_steps``)."""
     function = TOOLS[name]
     parser = ArgumentParser(
@@ -45,17 +48,20 @@ def tool_parser(name: str) -> ArgumentParser:
         kind, default = parameter.annotation, parameter.default
         required = default is inspect.Parameter.empty
         item = None if parameter.name == FIT_ARGS else _list_item(kind)
+        pair = typing.get_args(kind) if typing.get_origin(kind) is tuple else ()
         if kind is bool:
             own[parameter.name] = {"action": ActionYesNo, "default": default}
         elif item is not None:
             own[parameter.name] = {"type": item, "nargs": "+"}
+        elif pair and Ellipsis not in pair and len(set(pair)) == 1:  # tuple[float, float]
+            own[parameter.name] = {"type": pair[0], "nargs": len(pair)}
         elif required:
             own[parameter.name] = {"type": kind}
         else:
             continue
         positional = required and parameter.kind is not inspect.Parameter.KEYWORD_ONLY
-        if not required:
-            own[parameter.name]["default"] = default
+        if not required:  # argparse fills a tuple's items in place: give it a list
+            own[parameter.name]["default"] = list(default) if pair else default
         elif not positional:
             own[parameter.name]["required"] = True
         flag = parameter.name if positional else f"--{parameter.name}"
@@ -108,7 +114,17 @@ USER_ERRORS = (
     MemoryError,
     FloatingPointError,
     AssetError,
+    LockedError,
 )
+# what an interrupted command leaves on disk, and how to go on
+INTERRUPTED = {
+    "fit": "the checkpoints saved so far are kept in the run's checkpoints/ folder; resume with "
+    "the same command and --ckpt_path=<its last.ckpt>",
+    "servo": "every finished episode is kept in the run folder's episodes.csv; rerun the same "
+    "command to resume",
+    "sweep": "finished points are kept in the sweep's index.csv; rerun the same command to resume",
+    "export-views": "a bank whose build finished is kept in the cache; rerun the same command",
+}
 
 
 def is_user_error(error: BaseException) -> bool:
@@ -139,13 +155,19 @@ def user_error_message(error: BaseException) -> str | None:
 
 def main(argv: list[str] | None = None) -> None:
     """Run a command; the project's own errors become one line ``error: ...`` and exit status
-    2 (``--debug`` or ``WBVS_DEBUG=1`` keeps their traceback); other exceptions propagate."""
+    2 (``--debug`` or ``WBVS_DEBUG=1`` keeps their traceback); Ctrl-C one line ``interrupted:
+    <what was kept, how to go on>`` and exit status 130; other exceptions propagate."""
     from_command_line = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("WBVS_DEBUG", "") not in ("", "0")
     argv = [arg for arg in argv if arg != "--debug"]
     try:
         run_command(argv, from_command_line)
+    except KeyboardInterrupt:
+        command = argv[0] if argv else ""
+        kept = INTERRUPTED.get(command, "nothing is half-written; rerun the same command")
+        print(f"interrupted: {kept}", file=sys.stderr)
+        sys.exit(130)
     except Exception as error:
         message = None if debug else user_error_message(error)
         if message is None:
@@ -154,12 +176,25 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
 
 
+def _without_lightnings_interrupt_notice(record: logging.LogRecord) -> bool:
+    """Drop Lightning's own Ctrl-C notice: ``main`` prints the one line of an interrupt."""
+    return "Detected KeyboardInterrupt" not in record.getMessage()
+
+
 def run_command(argv: list[str], from_command_line: bool) -> None:
     os.environ.setdefault("WANDB_MODE", "offline")
     if argv and argv[0] in LIGHTNING_COMMANDS:
         if from_command_line:  # LightningCLI reads sys.argv (its prog name), without --debug
             sys.argv = [sys.argv[0], *argv]
-        lightning_cli(None if from_command_line else argv)
+        for handler in logging.getLogger("lightning.pytorch").handlers:
+            handler.addFilter(_without_lightnings_interrupt_notice)
+        try:
+            lightning_cli(None if from_command_line else argv)
+        except SystemExit as exit:
+            # Lightning shuts down gracefully on Ctrl-C, then exits 1 inside its handler
+            if isinstance(exit.__context__, KeyboardInterrupt):
+                raise KeyboardInterrupt from None
+            raise
         return
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in TOOLS:
         lines = "\n".join(

@@ -22,9 +22,14 @@ from .runs import load_run
 Array = np.ndarray | Tensor
 
 
+def _numpy(value) -> np.ndarray:
+    return np.asarray(value.detach().cpu() if isinstance(value, Tensor) else value)
+
+
 def _batched_images(images: Array) -> np.ndarray:
     """``(B, H, W, 3)`` uint8 from ``(H, W, 3)``, ``(B, H, W, 3)`` or torch ``(B, 3, H, W)`` /
-    ``(3, H, W)`` images (uint8, or float in [0, 1])."""
+    ``(3, H, W)`` images: uint8 (or another integer type holding 0-255), or float in [0, 1].
+    Float images above 1 (0-255 values in a float array), NaN or inf are refused."""
     if isinstance(images, Tensor):
         images = images.detach().cpu()
         if images.shape[-1] != 3 and images.ndim >= 3 and images.shape[-3] == 3:
@@ -33,13 +38,94 @@ def _batched_images(images: Array) -> np.ndarray:
     images = np.asarray(images)
     if images.ndim not in (3, 4) or images.shape[-1] != 3:
         raise ValueError(f"images of shape {images.shape}: need (H, W, 3) or (B, H, W, 3) RGB")
-    if images.dtype != np.uint8:
+    kind = images.dtype.kind
+    if kind not in "fiu":
+        raise ValueError(f"images of dtype {images.dtype}: pass uint8 RGB or floats in [0, 1]")
+    if kind == "f" and not np.isfinite(images).all():
+        raise ValueError(
+            "images hold NaN or inf values: pass finite RGB (uint8, or floats in [0, 1])"
+        )
+    low, high = (float(images.min()), float(images.max())) if images.size else (0.0, 0.0)
+    if kind == "f" and (low < -1e-6 or high > 1 + 1e-6):
+        raise ValueError(
+            f"float images must lie in [0, 1] (these span {low:g}..{high:g}): divide 0-255 "
+            "values by 255, or pass them as uint8"
+        )
+    if kind in "iu" and images.dtype != np.uint8 and (low < 0 or high > 255):
+        raise ValueError(f"integer images must hold 0-255 (these span {low:g}..{high:g})")
+    if kind == "f":
         images = np.clip(np.rint(images.astype(np.float64) * 255), 0, 255).astype(np.uint8)
-    return images if images.ndim == 4 else images[None]
+    return (images if images.ndim == 4 else images[None]).astype(np.uint8, copy=False)
+
+
+def _intrinsics(K: Array, images: np.ndarray) -> Tensor:
+    """``(B, 3, 3)`` float32 of a pinhole ``K`` ``(3, 3)`` / ``(B, 3, 3)`` for ``images``
+    ``(B, H, W, 3)``; ``ValueError`` for anything else (a NaN, a zero or negative focal length,
+    skew, a last row other than ``[0, 0, 1]``, a principal point outside the images)."""
+    matrix = _numpy(K)
+    if matrix.dtype.kind not in "fiu" or matrix.shape not in ((3, 3), (len(images), 3, 3)):
+        raise ValueError(
+            f"K of shape {matrix.shape} and dtype {matrix.dtype}: pass one (3, 3) pinhole "
+            f"matrix, or one per image ({len(images)}, 3, 3)"
+        )
+    matrix = np.broadcast_to(matrix.astype(np.float64), (len(images), 3, 3))
+    height, width = images.shape[1:3]
+    pinhole = np.isfinite(matrix).all() and (matrix[:, 0, 0] > 0).all()
+    pinhole = pinhole and (matrix[:, 1, 1] > 0).all()
+    pinhole = pinhole and np.allclose(matrix[:, 2], [0, 0, 1]) and np.allclose(matrix[:, 1, 0], 0)
+    pinhole = pinhole and np.allclose(matrix[:, 0, 1], 0)
+    if not pinhole:
+        raise ValueError(
+            "K must be a finite pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with "
+            f"fx, fy > 0 (got {matrix[0].tolist()})"
+        )
+    cx, cy = matrix[:, 0, 2], matrix[:, 1, 2]
+    if not ((cx > 0) & (cx < width) & (cy > 0) & (cy < height)).all():
+        raise ValueError(
+            f"K's principal point ({cx[0]:g}, {cy[0]:g}) lies outside the {width}x{height} "
+            "images: pass the K of these images (K_b for a second image of another size)"
+        )
+    return torch.from_numpy(matrix.astype(np.float32))
+
+
+def _distances(distance: float | Array, count: int) -> Tensor:
+    """``(count,)`` float64 of a finite positive distance (metres), one or one per pair."""
+    values = _numpy(distance)
+    if values.dtype.kind not in "fiu" or values.shape not in ((), (1,), (count,)):
+        raise ValueError(
+            f"distance {distance!r}: pass a positive number of metres (one, or one per pair)"
+        )
+    values = values.astype(np.float64)
+    if not (np.isfinite(values) & (values > 0)).all():
+        raise ValueError(
+            f"distance {distance!r} must be finite and > 0 (metres from the camera to the "
+            "object's centre, e.g. the median depth over the mask)"
+        )
+    return torch.from_numpy(np.broadcast_to(values, (count,)).copy())
+
+
+def _rigid(T: Array) -> Tensor:
+    """``(..., 4, 4)`` float64 of a rigid transform; ``ValueError`` otherwise."""
+    matrix = _numpy(T)
+    rigid = matrix.dtype.kind in "fiu" and matrix.shape[-2:] == (4, 4) and matrix.ndim in (2, 3)
+    if rigid:
+        matrix = matrix.astype(np.float64)
+        rotation = matrix[..., :3, :3]
+        rigid = np.isfinite(matrix).all() and np.allclose(matrix[..., 3, :], [0, 0, 0, 1])
+        rigid = rigid and np.allclose(
+            rotation @ np.swapaxes(rotation, -1, -2), np.eye(3), atol=1e-4
+        )
+        rigid = rigid and (np.linalg.det(rotation) > 0).all()
+    if not rigid:
+        raise ValueError(
+            "T_world_cam must be a rigid (4, 4) or (B, 4, 4) transform: a rotation, a "
+            "translation and the last row [0, 0, 0, 1]"
+        )
+    return torch.from_numpy(matrix)
 
 
 def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
-    masks = np.asarray(masks.detach().cpu() if isinstance(masks, Tensor) else masks).astype(bool)
+    masks = _numpy(masks).astype(bool)
     masks = masks.reshape(images.shape[:3]) if masks.size == images[..., 0].size else masks
     if masks.shape != images.shape[:3]:
         raise ValueError(f"masks of shape {masks.shape} do not match images {images.shape}")
@@ -96,10 +182,7 @@ class PoseEstimator:
         if K is None:
             height, width = rgb.shape[1:3]
             K = intrinsics_from_fov(math.radians(self.render.fov_deg), width, height)
-        K = torch.as_tensor(
-            np.asarray(K.cpu() if isinstance(K, Tensor) else K), dtype=torch.float32
-        )
-        K = K.expand(len(rgb), 3, 3)
+        K = _intrinsics(K, rgb)
         views = [
             reduce_to_focal(rgb[i], mask[i], K[i], float(self.render.render_K[0, 0]))
             for i in range(len(rgb))
@@ -185,11 +268,16 @@ class PoseEstimator:
         return _like(self._relative(image_a, mask_a, image_b, mask_b, K, distance_a, K_b), image_a)
 
     def _relative(self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None) -> Tensor:
+        sizes = [_batched_images(image).shape[1:3] for image in (image_a, image_b)]
+        if K is not None and K_b is None and sizes[0] != sizes[1]:
+            raise ValueError(
+                f"the images are {sizes[0][1]}x{sizes[0][0]} and {sizes[1][1]}x{sizes[1][0]} px, "
+                "so one K cannot be both cameras': pass K_b, the intrinsics of image b"
+            )
         src = self.prepare(image_a, mask_a, K)
         tar = self.prepare(image_b, mask_b, K if K_b is None else K_b)
         pose = self.pose_between(src, tar)
-        distance = torch.as_tensor(np.asarray(distance_a, dtype=np.float64)).expand(len(pose))
-        return self.transform_between(pose, src, tar, distance)
+        return self.transform_between(pose, src, tar, _distances(distance_a, len(pose)))
 
     def next_camera_pose(
         self,
@@ -206,8 +294,8 @@ class PoseEstimator:
         each step. ``T_world_cam``: the current camera pose (OpenCV axes); ``distance``: metres
         to the object's centre (the median depth over ``mask``); the rest as ``relative_pose``.
         """
+        T_world_cam = _rigid(T_world_cam)
         T_cam_target = self._relative(image, mask, target_image, target_mask, K, distance)
-        T_world_cam = torch.as_tensor(np.asarray(T_world_cam, dtype=np.float64))
         return _like(T_world_cam @ T_cam_target, image)
 
 

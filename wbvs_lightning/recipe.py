@@ -23,6 +23,9 @@ OCCLUDER_SHAPES = [
 ]
 
 
+MAX_RENDER_SIZE = 2048  # px of a render's side (image_size * supersample), as the wrist camera
+
+
 @dataclass(frozen=True)
 class RenderConfig:
     """How views are rendered. Everything here changes the images, so it keys the view bank.
@@ -51,7 +54,7 @@ class RenderConfig:
     def __post_init__(self) -> None:
         low, high = self.radius_range
         checks = {
-            "image_size": self.image_size >= 16,
+            "image_size": self.image_size >= 16 and self.render_size <= MAX_RENDER_SIZE,
             "supersample": 1 <= self.supersample <= 4,
             "fov_deg": 1.0 <= self.fov_deg <= 150.0,
             "radius_range": 0.05 <= low <= high <= 10.0,
@@ -64,7 +67,7 @@ class RenderConfig:
             "min_mask_fraction": 0.0 < self.min_mask_fraction < 1.0,
         }
         hints = {
-            "image_size": "at least 16 px",
+            "image_size": f"at least 16 px, and image_size * supersample at most {MAX_RENDER_SIZE}",
             "supersample": "an integer in 1..4",
             "fov_deg": "degrees in [1, 150]",
             "radius_range": "metres with 0.05 <= min <= max <= 10",

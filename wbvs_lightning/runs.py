@@ -57,15 +57,35 @@ def _legacy_nets(checkpoint: Path) -> dict[str, dict]:
     return net_configs(yaml.safe_load(config.read_text()).get("model", {}))
 
 
-def load_run(checkpoint: str | Path) -> TrainedRun:
-    """Load a checkpoint written by ``fit`` (``weights_only``: a crafted file runs no code)."""
-    checkpoint = Path(checkpoint)
+def read_checkpoint(checkpoint: Path) -> dict:
+    """A checkpoint file's content (``weights_only``: a crafted file runs no code); ``RunError``
+    saying why a path is not one (missing, a directory, empty, unreadable)."""
+    if checkpoint.is_dir():
+        raise RunError(
+            f"checkpoint {checkpoint} is a directory: pass a .ckpt file in it "
+            "(e.g. checkpoints/last.ckpt)"
+        )
     if not checkpoint.is_file():
         raise RunError(f"checkpoint {checkpoint} not found (pass a .ckpt file written by fit)")
+    if checkpoint.stat().st_size == 0:
+        raise RunError(
+            f"checkpoint {checkpoint} is empty (0 bytes; a run stopped while saving it?): "
+            "pass another checkpoint"
+        )
     try:
         state = torch.load(checkpoint, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many kinds for a truncated or foreign file
-        raise RunError(f"{checkpoint} is not a readable checkpoint ({error})") from None
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise RunError(f"{checkpoint} is not a readable checkpoint ({reason})") from None
+    if not isinstance(state, dict):
+        raise RunError(f"{checkpoint} is not a checkpoint of a wbvs_lightning fit run")
+    return state
+
+
+def load_run(checkpoint: str | Path) -> TrainedRun:
+    """Load a checkpoint written by ``fit``."""
+    checkpoint = Path(checkpoint)
+    state = read_checkpoint(checkpoint)
     saved = state.get("hyper_parameters") if isinstance(state, dict) else None
     data = state.get("datamodule_hyper_parameters") if isinstance(state, dict) else None
     if not saved or "_class_path" not in saved or not data:

@@ -1,4 +1,5 @@
 import csv
+import math
 import os
 
 import pytest
@@ -36,3 +37,19 @@ def test_training_summary_reads_start_end_best_wall_time_and_objects(tmp_path):
     assert table[0].startswith("| run | steps |") and "wall min" in table[0]
     assert table[2].startswith("| a | 400 | 120.0 | 45.0 | 52.0 |")
     assert table[2].endswith("| 10.0 |")
+
+
+def test_a_run_without_an_init_run_is_summarised_with_no_start(tmp_path):
+    make_run(tmp_path, "b", [[199, "", 40.0, 50.0, 70.0]], 60)
+    (row,) = training_summary(tmp_path, ["b"])
+    assert math.isnan(row["start_rot_err_median"]) and row["end_rot_err_median"] == 40.0
+
+
+def test_results_dir_names_a_wrong_wbvs_results(tmp_path, monkeypatch):
+    from wbvs_lightning.experiments.reports import results_dir
+
+    monkeypatch.setenv("WBVS_RESULTS", str(tmp_path / "nowhere"))
+    with pytest.raises(FileNotFoundError, match="WBVS_RESULTS=.*nowhere is not a folder"):
+        results_dir()
+    monkeypatch.setenv("WBVS_RESULTS", str(tmp_path))
+    assert results_dir() == tmp_path

@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +29,7 @@ from wbvs_lightning.sim.assets import load_objects
 from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
 
 SCENE = RobotSceneConfig(image_size=160)
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -581,3 +583,69 @@ def test_a_custom_mesh_gets_episodes_and_is_servoed(tmp_path, capsys):
     )
     assert summary["overall"]["episodes"] == 2 and summary["overall"]["pcs_0.01"] == 1.0
     assert (tmp_path / "servo" / "trajectories" / "episode_000.png").is_file()
+
+
+@pytest.mark.slow
+def test_two_runs_into_one_folder_one_refuses_and_ctrl_c_keeps_every_row(tmp_path, episodes):
+    """A second servo run into a folder that a run is writing stops with one line naming it;
+    Ctrl-C ends the first with one line and status 130, every finished row kept; a rerun
+    completes the file with each episode once."""
+    import dataclasses
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from wbvs_lightning.experiments.reports.servo import read_results
+    from wbvs_lightning.experiments.servo_run import run_benchmark
+
+    many = [dataclasses.replace(e, id=10 * copy + e.id) for copy in range(60) for e in episodes]
+    path = tmp_path / "episodes.json"
+    save_episodes(path, many, RobotSceneConfig(image_size=96))
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "wbvs_lightning", "servo", "--controller", "oracle"]
+    command += ["--episodes", str(path), "--out", str(out)]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+    def wait_for(condition, what: str) -> None:
+        deadline = time.monotonic() + 120
+        while not condition():
+            assert first.poll() is None and time.monotonic() < deadline, what
+            time.sleep(0.2)
+
+    first = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    lock = out / ".lock"
+    wait_for(lambda: lock.is_file() and lock.read_text() == str(first.pid), "the first's lock")
+    first.send_signal(signal.SIGSTOP)  # held mid-run, however fast this machine is
+    second = subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT)
+    first.send_signal(signal.SIGCONT)
+    assert second.returncode == 2
+    assert second.stderr.strip().splitlines() == [
+        f"error: the servo folder {out} is in use by process {first.pid}: wait for it to "
+        "finish, or pass another --out"
+    ]
+    wait_for(lambda: len(read_results(out / "episodes.csv")) >= 2, "two finished episodes")
+    first.send_signal(signal.SIGSTOP)
+    first.send_signal(signal.SIGINT)
+    first.send_signal(signal.SIGCONT)
+    _, stderr = first.communicate(timeout=60)
+    assert first.returncode == 130
+    assert stderr.strip().splitlines()[-1].startswith("interrupted: every finished episode is kept")
+    kept = [row["episode_id"] for row in read_results(out / "episodes.csv")]
+    assert 2 <= len(kept) < len(many) and len(set(kept)) == len(kept)
+    summary = run_benchmark("oracle", path, out, progress=False)
+    assert summary["overall"]["episodes"] == len(many)
+    ids = [row["episode_id"] for row in read_results(out / "episodes.csv")]
+    assert sorted(ids) == sorted(e.id for e in many)
+
+
+def test_generated_episodes_never_repeat_a_start_target_pair(assets, kinematics):
+    """Asked for more episodes than distinct pairs of its few candidates, generation refuses;
+    what it makes holds each pair once."""
+    centers = {"003_cracker_box": assets[0].center}
+    made = generate_episodes(["003_cracker_box"], centers, 12, SCENE, kinematics, candidates=24)
+    pairs = [(json.dumps(e.T_world_cam_start), json.dumps(e.T_world_cam_target)) for e in made]
+    assert len(set(pairs)) == len(pairs) == 12
+    with pytest.raises(EpisodeError, match="distinct episodes"):
+        generate_episodes(["003_cracker_box"], centers, 200, SCENE, kinematics, candidates=8)

@@ -8,11 +8,12 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from ..files import check_writable
 from ..recipe import InputRecipe, PairConfig, RenderConfig
 from ..sim.assets import load_objects
 from .folders import FolderSource, read_views_folder, split_views
 from .pairs import prepared_to_pair, views_to_pair
-from .sources import OnlineSource, ViewBank, check_writable
+from .sources import OnlineSource, ViewBank
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
 DEFAULT_OBJECTS = [

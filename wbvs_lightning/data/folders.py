@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from PIL import Image
 
+from ..files import check_writable
 from ..recipe import PairConfig, RenderConfig
 from ..sim.assets import load_objects
 from .pairs import draw_pair_indices
@@ -245,6 +246,7 @@ def export_views(
     ``image_size`` px and write it as one views folder per object under ``out``."""
 
     out = Path(out)
+    check_writable(out, "--out")
     assets = load_objects(object_ids, asset_root)
     existing = [a.object_id for a in assets if (out / a.object_id).exists()]
     if existing and not overwrite:

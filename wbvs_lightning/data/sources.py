@@ -1,6 +1,5 @@
 """Where views come from: rendered on demand (``online``) or from a cached bank (``bank``)."""
 
-import fcntl
 import hashlib
 import json
 import os
@@ -11,6 +10,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ..files import check_writable, exclusive_lock
 from ..recipe import PairConfig, RenderConfig, View
 from ..sim.assets import ObjectAsset
 from ..sim.scene import ObjectRenderer
@@ -73,21 +73,9 @@ def bank_key(
     return hashlib.sha1(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def check_writable(directory: Path, key: str) -> None:
-    """Fail early, naming ``key``, if ``directory`` cannot be created or written."""
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-        probe = directory / f".write-probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as error:
-        raise PermissionError(
-            f"{key}={str(directory)!r} is not writable ({error.strerror}); point {key} at a "
-            "writable folder"
-        ) from error
-
-
 BYTES_PER_PREPARED_PIXEL = 4  # uint8 RGB and a bool mask
+BYTES_PER_RENDERED_PIXEL = 8  # a render: uint8 RGB, a bool mask, float32 depth
+BYTES_PER_BANK_PIXEL = 6  # a bank's files: uint8 RGB, bool mask, float16 depth
 
 
 def available_memory_bytes() -> int:
@@ -183,21 +171,31 @@ class ViewBank:
         if self.is_complete:
             return self
         check_writable(self.path.parent, "data.cache_dir")
-        with open(self.path.parent / f"{self.path.name}.lock", "a+") as lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                lock.seek(0)
-                holder = lock.read().strip() or "another process"
-                print(f"waiting for process {holder}, which is building {self.path}", flush=True)
-                fcntl.flock(lock, fcntl.LOCK_EX)
-            lock.seek(0)
-            lock.truncate()
-            lock.write(str(os.getpid()))
-            lock.flush()
+        self.check_size()
+        lock = self.path.parent / f"{self.path.name}.lock"
+        with exclusive_lock(lock, str(self.path), on_wait=self._announce_wait):
             if not self.is_complete:  # else the process we waited for built it
                 self._render_into_place(progress)
         return self
+
+    def check_size(self) -> None:
+        """Refuse, before rendering, a bank whose one object's views would take over half the
+        memory available, or whose files would not fit on the cache's disk."""
+        pixels = self.render_config.render_size**2
+        in_memory = self.views_per_object * pixels * BYTES_PER_RENDERED_PIXEL
+        on_disk = len(self.objects) * self.views_per_object * pixels * BYTES_PER_BANK_PIXEL
+        available, free = available_memory_bytes(), shutil.disk_usage(self.path.parent).free
+        if in_memory > available / 2 or on_disk > free:
+            raise MemoryError(
+                f"a bank of {self.views_per_object} views per object at "
+                f"{self.render_config.render_size} px needs {in_memory / 2**30:.1f} GiB of memory "
+                f"per object and {on_disk / 2**30:.1f} GiB in data.cache_dir (available: "
+                f"{available / 2**30:.1f} GiB, {free / 2**30:.1f} GiB free there); use fewer "
+                "views (data.views_per_object) or smaller images (data.render.image_size)"
+            )
+
+    def _announce_wait(self, holder: str) -> None:
+        print(f"waiting for process {holder}, which is building {self.path}", flush=True)
 
     def _render_into_place(self, progress: bool) -> None:
         # under the lock, a partial folder is a dead builder's

@@ -1,11 +1,13 @@
 """The one config system: LightningCLI (``class_path``/``init_args``, omegaconf interpolation)
 with the values that data and model share linked, not copied."""
 
+from pathlib import Path
+
 from lightning.pytorch.cli import LightningCLI
 
 from ..data.datamodule import PairDataModule
 from ..models import RelativePoseModule
-from ..runs import net_configs
+from ..runs import net_configs, read_checkpoint
 
 
 def recipe_fields(render, pair) -> dict:
@@ -26,6 +28,29 @@ CLI_KWARGS = {
 }
 
 
+def check_run_config(config) -> dict:
+    """Refuse, before anything is built, a run that would train nothing or resume another
+    model's checkpoint; the hyperparameters of the checkpoint it resumes (``{}``: none)."""
+    steps, epochs = config.trainer.max_steps, config.trainer.max_epochs
+    if steps == 0 or (steps in (None, -1) and epochs == 0):
+        raise ValueError(
+            f"trainer.max_steps={steps}, trainer.max_epochs={epochs} train nothing: give at "
+            "least one step (the main job: 3000)"
+        )
+    ckpt_path = config.get("ckpt_path")
+    if ckpt_path is None or ckpt_path in ("last", "best", "hpc", "registry"):
+        return {}
+    hparams = read_checkpoint(Path(ckpt_path)).get("hyper_parameters", {})
+    saved, wanted = hparams.get("_class_path", ""), config.model.class_path
+    if saved and saved.rsplit(".", 1)[-1] != wanted.rsplit(".", 1)[-1]:
+        raise ValueError(
+            f"--ckpt_path={ckpt_path} holds a {saved.rsplit('.', 1)[-1]}, but this run's model "
+            f"is {wanted.rsplit('.', 1)[-1]}: pass a checkpoint of the same model (or drop "
+            "--ckpt_path)"
+        )
+    return hparams
+
+
 class WBVSCLI(LightningCLI):
     """LightningCLI with the values that data and model share linked, not copied."""
 
@@ -39,6 +64,14 @@ class WBVSCLI(LightningCLI):
             default=None,
             help="the grid of python -m wbvs_lightning sweep <file>; fit ignores it",
         )
+
+    def _parse_ckpt_path(self) -> None:
+        # checked before LightningCLI reads --ckpt_path's hyperparameters into the config,
+        # which would make the run the checkpoint's model
+        subcommand = self.config.get("subcommand")
+        saved = check_run_config(self.config[subcommand] if subcommand else self.config)
+        if "recipe" in saved:  # else saved before models kept one: the run's own config holds
+            super()._parse_ckpt_path()
 
     def after_instantiate_classes(self) -> None:
         # The nets are modules, so the models do not save them as hyperparameters; recording

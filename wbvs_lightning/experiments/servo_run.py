@@ -10,6 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from ..files import check_writable, exclusive_lock
 from ..servo.controllers import (
     DEFAULT_FINE,
     HANDOVER_DEG,
@@ -32,6 +33,7 @@ from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
 from .reports.servo import append_result, read_results, save_strip, write_reports
 
 IDENTITY_FILE = "identity.json"
+LOCK_FILE = ".lock"
 
 
 class ServoRunError(ValueError):
@@ -106,7 +108,9 @@ def run_benchmark(
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
     the first ``strips`` episodes of each object; rewrite the reports at the end. Everything is
-    checked before the first episode runs."""
+    checked before the first episode runs; the folder is locked while the run writes into it
+    (a second run into it stops, naming the first's process)."""
+    check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)
     try:
         known = available_objects(resolve_asset_root(asset_root))
@@ -134,21 +138,25 @@ def run_benchmark(
     }
     kinematics = PandaKinematics()
     check_joints(episodes, kinematics)
-    check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
-    object_ids = sorted({e.object_id for e in episodes})
-    assets = dict(zip(object_ids, load_objects(object_ids, asset_root), strict=True))
-    csv_path = out / "episodes.csv"
-    done = {row["episode_id"] for row in read_results(csv_path, repair=True)}
-    scenes: dict[str, PandaScene] = {}
-    todo = [e for e in episodes if e.id not in done]
-    for episode in tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True):
-        asset = assets[episode.object_id]
-        scene = scenes.setdefault(episode.object_id, PandaScene(asset, scene_config))
-        result = run_episode(episode, asset, scene, kinematics, controller, loop)
-        append_result(csv_path, result)
-        if [e.id for e in episodes if e.object_id == episode.object_id].index(episode.id) < strips:
-            save_strip(out / "trajectories" / f"episode_{episode.id:03d}.png", result)
-    return write_reports(out, read_results(csv_path), controller.name)
+    with exclusive_lock(out / LOCK_FILE, f"the servo folder {out}"):
+        check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
+        object_ids = sorted({e.object_id for e in episodes})
+        assets = dict(zip(object_ids, load_objects(object_ids, asset_root), strict=True))
+        csv_path = out / "episodes.csv"
+        done = {row["episode_id"] for row in read_results(csv_path, repair=True)}
+        scenes: dict[str, PandaScene] = {}
+        todo = [e for e in episodes if e.id not in done]
+        ids = {o: [e.id for e in episodes if e.object_id == o] for o in object_ids}
+        stripped = {i for first in ids.values() for i in first[:strips]}  # each object's first
+        bar = tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True)
+        for episode in bar:
+            asset = assets[episode.object_id]
+            scene = scenes.setdefault(episode.object_id, PandaScene(asset, scene_config))
+            result = run_episode(episode, asset, scene, kinematics, controller, loop)
+            append_result(csv_path, result)
+            if episode.id in stripped:
+                save_strip(out / "trajectories" / f"episode_{episode.id:03d}.png", result)
+        return write_reports(out, read_results(csv_path), controller.name)
 
 
 __all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark", "save_episodes"]

@@ -36,6 +36,7 @@ from typing import Any
 
 import yaml
 
+from ..files import check_writable, exclusive_lock
 from .lightning import ParseOnlyCLI
 from .reports.sweeps import METRICS
 from .reports.training import validation_rows
@@ -160,6 +161,13 @@ def load_sweep(path: str | Path, extra_configs: list[str] = (), overrides: list[
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise SweepError(f"{path}: sweep.grid.{key} must be a non-empty list of values")
+        written = [format_value(value) for value in values]
+        twice = sorted({value for value in written if written.count(value) > 1})
+        if twice:
+            raise SweepError(
+                f"{path}: sweep.grid.{key} lists {twice[0]} twice, which would run one point "
+                "twice; give each value once"
+            )
     return Sweep(spec.get("name") or path.stem, configs, grid, fixed)
 
 
@@ -341,8 +349,18 @@ def run_sweep(
     on_point: Callable[[dict], None] | None = None,
 ) -> list[dict]:
     """Check every point, then run them ``jobs`` at a time; the index is rewritten after
-    each point, so it is current even if the sweep is stopped."""
+    each point, so it is current even if the sweep is stopped. The sweep's folder is locked
+    while it runs (a second run of it stops, naming the first's process)."""
     check_command_lines(sweep, out)
+    folder = out / sweep.name
+    check_writable(folder, "--out")
+    with exclusive_lock(folder / ".lock", f"the sweep folder {folder}"):
+        return _run_points(sweep, out, jobs, python, on_point)
+
+
+def _run_points(
+    sweep: Sweep, out: Path, jobs: int, python: str, on_point: Callable[[dict], None] | None
+) -> list[dict]:
     points = sweep.points()
     digest = sweep.configs_sha256()
     rows = {}

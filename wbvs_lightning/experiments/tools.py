@@ -10,6 +10,7 @@ import yaml
 
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
+from ..files import check_writable
 from ..servo.controllers import CONTROLLERS, DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
 from ..servo.episodes import BASELINE_DEG, CANDIDATES, generate_episodes
 from ..servo.fine import FINE_STAGES
@@ -207,8 +208,11 @@ def make_episodes(
         overwrite: replace an existing out.
         asset_root: folder of the YCB meshes.
     """
+    if out.is_dir():
+        raise FileExistsError(f"--out={out} is a directory: name the episodes file to write")
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
+    check_writable(out.parent, "--out's folder")
     objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects]
     assets = load_objects(objects, asset_root)
     scene = RobotSceneConfig()

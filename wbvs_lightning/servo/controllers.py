@@ -222,6 +222,11 @@ def make_controller(
         raise ValueError(f"controller={kind!r} must be one of {', '.join(CONTROLLERS)}")
     if fine not in FINE_STAGES:
         raise ValueError(f"fine={fine!r} must be one of {', '.join(FINE_STAGES)}")
+    if not (handover_deg > 0 and handover_m > 0):
+        raise ValueError(
+            f"handover_deg={handover_deg}, handover_m={handover_m}: both must be > 0 (the "
+            f"defaults: {HANDOVER_DEG}, {HANDOVER_M})"
+        )
     if kind == "oracle":
         return OracleController()
     if kind in FINE_STAGES:

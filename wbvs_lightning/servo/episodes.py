@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from ..geometry import geodesic_angle, sample_camera_poses
 from ..sim.assets import is_mesh_path
@@ -54,6 +55,20 @@ class Episode:
 
 BASELINE_DEG = (30.0, 150.0)  # start-to-target rotation of a generated episode
 CANDIDATES = 96  # camera poses tried per object
+MAX_PER_OBJECT = 500
+
+
+def check_generation(per_object: int, baseline_deg: tuple[float, float], candidates: int) -> None:
+    """``EpisodeError`` for settings that cannot make a file, before anything is solved."""
+    low, high = baseline_deg
+    if not 1 <= per_object <= MAX_PER_OBJECT:
+        raise EpisodeError(f"per_object={per_object} must lie in 1..{MAX_PER_OBJECT}")
+    if not 0 <= low < high <= 180:
+        raise EpisodeError(
+            f"baseline_deg=({low:g}, {high:g}) must be LOW HIGH with 0 <= LOW < HIGH <= 180"
+        )
+    if candidates < 2:
+        raise EpisodeError(f"candidates={candidates} must be at least 2 (the default: 96)")
 
 
 def generate_episodes(
@@ -70,11 +85,12 @@ def generate_episodes(
     """``per_object`` episodes per object: camera poses on the hemisphere around the object
     (looking at its centre, roll uniform), kept if IK reaches them, paired so that the start-to-
     target rotation lies in ``baseline_deg`` (spread uniformly over that range, within 10 deg
-    of each wanted value)."""
+    of each wanted value). No start/target pair is used twice."""
+    check_generation(per_object, baseline_deg, candidates)
     generator = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
     episodes: list[Episode] = []
-    for object_id in object_ids:
+    for object_id in tqdm(object_ids, desc="episodes per object", disable=None):
         center = torch.tensor([*scene.object_position, 0.0]) + torch.from_numpy(
             object_centers[object_id]
         )
@@ -84,10 +100,11 @@ def generate_episodes(
         solution = kinematics.solve_camera(poses)
         reachable = torch.nonzero(solution.success).flatten().tolist()
         if len(reachable) < 2:
-            raise RuntimeError(
-                f"fewer than 2 reachable views of {object_id}: move object_position closer"
+            raise EpisodeError(
+                f"{len(reachable)} of the {candidates} candidate views of {object_id} are "
+                "reachable, and an episode needs 2: raise --candidates"
             )
-        made = 0
+        made, used = 0, set()
         wanted = np.linspace(*baseline_deg, per_object)
         for goal in rng.permutation(wanted):
             best, best_gap = None, 10.0  # accept a pair within 10 deg of the wanted baseline
@@ -98,6 +115,7 @@ def generate_episodes(
                     )
                 )
                 outside = (angles < baseline_deg[0]) | (angles > baseline_deg[1])
+                outside |= torch.tensor([(int(i), j) in used for j in reachable])
                 gap, j = (angles - float(goal)).abs().masked_fill(outside, math.inf).min(0)
                 if gap < best_gap:
                     best, best_gap = (i, reachable[int(j)]), float(gap)
@@ -106,6 +124,7 @@ def generate_episodes(
             if best is None:
                 continue
             i, j = best
+            used.add((int(i), j))
             episodes.append(
                 Episode(
                     id=len(episodes),
@@ -118,8 +137,10 @@ def generate_episodes(
             )
             made += 1
         if made < per_object:
-            raise RuntimeError(
-                f"only {made}/{per_object} episodes for {object_id} in {baseline_deg} deg"
+            raise EpisodeError(
+                f"only {made} of {per_object} distinct episodes of {object_id} within "
+                f"{baseline_deg} deg: lower --per_object, widen --baseline_deg or raise "
+                "--candidates"
             )
     return episodes
 
@@ -129,9 +150,18 @@ def episodes_to_json(episodes: list[Episode], scene: RobotSceneConfig) -> dict:
     return {"format": FORMAT, "scene": asdict(scene), "episodes": [asdict(e) for e in episodes]}
 
 
+def _finite_array(value, shape: tuple[int, ...]) -> np.ndarray | None:
+    """``value`` as a finite float64 array of ``shape``, else ``None``."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    return array if array.shape == shape and np.isfinite(array).all() else None
+
+
 def _check_transform(value, where: str) -> None:
-    matrix = np.asarray(value, dtype=np.float64)
-    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+    matrix = _finite_array(value, (4, 4))
+    if matrix is None:
         raise EpisodeError(f"{where} must be a finite 4x4 matrix")
     rotation = matrix[:3, :3]
     if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-4) or np.linalg.det(rotation) < 0:
@@ -183,6 +213,8 @@ def resolve_episodes_path(path: str | Path) -> Path:
     path = Path(path)
     if path.is_file():
         return path
+    if path.is_dir():
+        raise EpisodeError(f"episodes file {path} is a directory: pass the .json file in it")
     packaged = PACKAGED / path.name
     if not packaged.is_file():
         shipped = sorted(p.name for p in PACKAGED.glob("*.json"))
@@ -201,12 +233,25 @@ def load_episodes(
         content = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise EpisodeError(f"{path} is not JSON: {error}") from error
+    if not isinstance(content, dict):
+        raise EpisodeError(
+            f"{path} holds a JSON {type(content).__name__}, not an episodes file (an object "
+            "with 'format', 'scene' and 'episodes'; make one with make-episodes)"
+        )
     if content.get("format") != FORMAT:
         raise EpisodeError(f"{path}: 'format' must be {FORMAT!r}")
+    if not isinstance(content.get("scene", {}), dict):
+        raise EpisodeError(f"{path}: 'scene' must be an object of scene settings")
     scene = _scene_config(content.get("scene", {}), path)
+    if not isinstance(content.get("episodes", []), list):
+        raise EpisodeError(f"{path}: 'episodes' must be a list of episodes")
     episodes, seen = [], set()
     for index, raw in enumerate(content.get("episodes", [])):
+        if not isinstance(raw, dict):
+            raise EpisodeError(f"{path.name} episode #{index} is not an object")
         where = f"{path.name} episode {raw.get('id', index)}"
+        if "id" in raw and (isinstance(raw["id"], bool) or not isinstance(raw["id"], int)):
+            raise EpisodeError(f"{where}: the id must be an integer, not {raw['id']!r}")
         if raw.get("id") in seen:
             raise EpisodeError(f"{where}: the id is used twice; give every episode its own id")
         seen.add(raw.get("id"))
@@ -229,7 +274,7 @@ def load_episodes(
                 f"{where}: unknown object {raw['object_id']!r}; known: {known_objects}"
             )
         for key in ("q_start", "q_target"):
-            if len(raw[key]) != 7 or not np.isfinite(raw[key]).all():
+            if _finite_array(raw[key], (7,)) is None:
                 raise EpisodeError(f"{where}: {key} must be 7 finite joint angles")
         for key in ("T_world_cam_start", "T_world_cam_target"):
             _check_transform(raw[key], f"{where}: {key}")

@@ -82,6 +82,26 @@ def _has_appearance(mesh) -> bool:
     return False
 
 
+def _missing_textures(mesh_path: Path) -> list[Path]:
+    """The texture images that an ``.obj``'s ``.mtl`` files name (``map_Kd``) but that do not
+    exist."""
+    if mesh_path.suffix.lower() != ".obj":
+        return []
+    missing = []
+    for line in mesh_path.read_text(errors="replace").splitlines():
+        if line.startswith("mtllib "):
+            library = mesh_path.parent / line.split(maxsplit=1)[1].strip()
+            if not library.is_file():
+                missing.append(library)
+                continue
+            for entry in library.read_text(errors="replace").splitlines():
+                if entry.strip().startswith("map_Kd "):
+                    image = library.parent / entry.split()[-1]
+                    if not image.is_file():
+                        missing.append(image)
+    return missing
+
+
 @cache
 def _mesh_vertices(mesh_path: Path) -> np.ndarray:
     """The mesh's vertices, once it is known to be renderable: faces, finite vertices, and a
@@ -97,6 +117,12 @@ def _mesh_vertices(mesh_path: Path) -> np.ndarray:
     if len(getattr(mesh, "faces", ())) == 0 or not np.isfinite(vertices).all():
         raise AssetError(f"mesh {mesh_path} has no faces or no valid vertices; {fix}")
     if not _has_appearance(mesh):
+        missing = _missing_textures(mesh_path)
+        if missing:
+            raise AssetError(
+                f"mesh {mesh_path}: its material names the texture {missing[0]}, which is "
+                "missing; put the image there (or fix the map_Kd line of the .mtl)"
+            )
         raise AssetError(
             f"mesh {mesh_path} has no texture or colours: the model learns from appearance; {fix}"
         )

@@ -15,7 +15,7 @@ import torch
 
 from ..geometry import intrinsics_from_fov, rotation_translation_to_transform
 from ..recipe import View
-from .assets import ObjectAsset
+from .assets import AssetError, ObjectAsset
 from .scene import (
     ensure_render_environment,
     opencv_to_sapien_pose,
@@ -79,8 +79,15 @@ class PandaKinematics:
 
         self.urdf_path = panda_urdf_path(urdf_path)
         # its URDF parser writes a line per tag it does not use (the Panda's collision materials)
-        with contextlib.redirect_stderr(io.StringIO()):
-            self.chain = pk.build_serial_chain_from_urdf(self.urdf_path.read_bytes(), HAND_LINK)
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):
+                chain = pk.build_serial_chain_from_urdf(self.urdf_path.read_bytes(), HAND_LINK)
+        except Exception as error:  # pytorch-kinematics raises many kinds for a foreign URDF
+            raise AssetError(
+                f"{self.urdf_path} is not a URDF of the Panda with the link {HAND_LINK!r} "
+                f"({type(error).__name__}: {error}); point {PANDA_ENV_VAR} at a panda.urdf"
+            ) from None
+        self.chain = chain
         limits = torch.tensor(self.chain.get_joint_limits(), dtype=torch.float32)
         self.lower, self.upper = limits[0], limits[1]
         self.retries, self.max_iterations = retries, max_iterations

@@ -23,7 +23,12 @@ RESULTS_ENV = "WBVS_RESULTS"
 
 def results_dir() -> Path:
     """``$WBVS_RESULTS`` if set, else ``results/`` of this repository."""
-    return Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[3] / "results")
+    folder = Path(os.environ.get(RESULTS_ENV) or Path(__file__).resolve().parents[3] / "results")
+    if not folder.is_dir():
+        raise FileNotFoundError(
+            f"{RESULTS_ENV}={folder} is not a folder: point it at a results/ folder, or unset it"
+        )
+    return folder
 
 
 __all__ = [

@@ -21,7 +21,10 @@ METRICS = [
 def latest_version(run_root: Path) -> Path:
     versions = sorted(run_root.glob("version_*"), key=lambda p: int(p.name.split("_")[1]))
     if not versions:
-        raise FileNotFoundError(f"no version_* folder under {run_root}: has this run been made?")
+        raise FileNotFoundError(
+            f"no version_* folder under {run_root}: pass the logger name of a fit run "
+            "(trainer.logger.init_args.name) and the folder its runs are in (--runs_dir)"
+        )
     return versions[-1]
 
 
@@ -47,12 +50,13 @@ def wall_minutes(run: Path) -> float:
 
 
 def training_summary(runs_dir: Path, names: list[str]) -> list[dict]:
-    """Per name: validation at initialisation (``runs/init_<name>``), at the end (overall and
-    per object) and at the best checkpoint of ``runs/<name>`` (latest version of each), and the
-    fit's wall time."""
+    """Per name: validation at initialisation (``runs/init_<name>``, a ``validate`` run of the
+    untrained model, if there is one; else NaN), at the end (overall and per object) and at the
+    best checkpoint of ``runs/<name>`` (latest version of each), and the fit's wall time."""
     summary = []
     for name in names:
-        start = validation_rows(latest_version(runs_dir / f"init_{name}"))[-1]
+        init = runs_dir / f"init_{name}"
+        start = validation_rows(latest_version(init))[-1] if init.is_dir() else {}
         run = latest_version(runs_dir / name)
         fit_rows = validation_rows(run)
         end = fit_rows[-1]
@@ -60,7 +64,7 @@ def training_summary(runs_dir: Path, names: list[str]) -> list[dict]:
         row = {
             "run": name,
             "steps": int(end["step"]) + 1,
-            "start_rot_err_median": start["rot_err_median"],
+            "start_rot_err_median": start.get("rot_err_median", float("nan")),
             "best_step": int(best["step"]) + 1,
             "best_rot_err_median": best["rot_err_median"],
         }
