@@ -35,8 +35,8 @@ def tool_parser(name: str) -> ArgumentParser:
     """The options of tool ``name``, from its function's signature and docstring: a parameter
     without a default is positional, or a required option if keyword-only; a list takes
     several values (``--objects a b``), a fixed tuple its count (``--baseline_deg 30 150``); a
-    bool is a flag (``--overwrite`` / ``--no_overwrite``);
-    a dataclass gives nested options (``--loop.max_steps``)."""
+    bool is a flag (``--overwrite`` / ``--no_overwrite``); a dataclass gives nested options
+    (``--loop.max_steps``)."""
     function = TOOLS[name]
     parser = ArgumentParser(
         prog=f"python -m wbvs_lightning {name}", description=_summary(function), exit_on_error=False
@@ -48,20 +48,20 @@ def tool_parser(name: str) -> ArgumentParser:
         kind, default = parameter.annotation, parameter.default
         required = default is inspect.Parameter.empty
         item = None if parameter.name == FIT_ARGS else _list_item(kind)
-        pair = typing.get_args(kind) if typing.get_origin(kind) is tuple else ()
+        fixed = typing.get_args(kind) if typing.get_origin(kind) is tuple else ()
         if kind is bool:
             own[parameter.name] = {"action": ActionYesNo, "default": default}
         elif item is not None:
             own[parameter.name] = {"type": item, "nargs": "+"}
-        elif pair and Ellipsis not in pair and len(set(pair)) == 1:  # tuple[float, float]
-            own[parameter.name] = {"type": pair[0], "nargs": len(pair)}
+        elif fixed and Ellipsis not in fixed and len(set(fixed)) == 1:  # tuple[float, float]
+            own[parameter.name] = {"type": fixed[0], "nargs": len(fixed)}
         elif required:
             own[parameter.name] = {"type": kind}
         else:
             continue
         positional = required and parameter.kind is not inspect.Parameter.KEYWORD_ONLY
         if not required:  # argparse fills a tuple's items in place: give it a list
-            own[parameter.name]["default"] = list(default) if pair else default
+            own[parameter.name]["default"] = list(default) if fixed else default
         elif not positional:
             own[parameter.name]["required"] = True
         flag = parameter.name if positional else f"--{parameter.name}"

@@ -24,7 +24,7 @@ from wbvs_lightning.servo.episodes import (
 )
 from wbvs_lightning.servo.fine import FineStage
 from wbvs_lightning.servo.loop import LoopConfig, reach, run_episode
-from wbvs_lightning.servo.metrics import add_metric, pcs
+from wbvs_lightning.servo.metrics import add_metric, cns_success, pcs, vitvs_success
 from wbvs_lightning.sim.assets import load_objects
 from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
 
@@ -162,6 +162,10 @@ def test_servo_run_resumes_and_reports(tmp_path, episodes):
     out = tmp_path / "run"
     summary = run_benchmark("oracle", path, out, progress=False)
     assert summary["overall"]["episodes"] == 3 and summary["overall"]["pcs_0.03"] == 1.0
+    assert summary["overall"]["cns_success"] == summary["overall"]["vitvs_success"] == 1.0
+    rows = read_results(out / "episodes.csv")
+    assert all(0.3 < r["target_distance_m"] < 0.7 and r["start_translation_m"] > 0 for r in rows)
+    assert "| CNS " in (out / "table.md").read_text()
     assert {"episodes.csv", "summary.json", "table.md", "pcs.png"} <= {
         p.name for p in out.iterdir()
     }
@@ -649,3 +653,15 @@ def test_generated_episodes_never_repeat_a_start_target_pair(assets, kinematics)
     assert len(set(pairs)) == len(pairs) == 12
     with pytest.raises(EpisodeError, match="distinct episodes"):
         generate_episodes(["003_cracker_box"], centers, 200, SCENE, kinematics, candidates=8)
+
+
+def test_cns_and_vitvs_success_on_hand_computed_cases():
+    # CNS: translation under 10 % of the target camera's distance, rotation under 10 deg
+    assert cns_success(0.049, 9.9, 0.5)
+    assert not cns_success(0.05, 5.0, 0.5) and not cns_success(0.01, 10.0, 0.5)
+    assert cns_success(0.08, 1.0, 0.9) and not cns_success(0.08, 1.0, 0.7)
+    # ViT-VS: both errors cut to a tenth of the start's, or strict (1 cm and 1 deg)
+    assert vitvs_success(0.02, 6.0, 0.2, 60.0)
+    assert not vitvs_success(0.021, 6.0, 0.2, 60.0) and not vitvs_success(0.02, 6.1, 0.2, 60.0)
+    assert vitvs_success(0.009, 0.9, 0.05, 5.0)  # not cut by 90 %, but strict
+    assert not vitvs_success(0.011, 0.4, 0.05, 5.0)

@@ -77,6 +77,8 @@ class EpisodeResult:
     translation_error_m: float
     baseline_deg: float
     start_add: float  # metres, ADD of the start pose
+    start_translation_m: float  # metres between the start and the target camera
+    target_distance_m: float  # metres from the target camera to the object's centre
     stages: str  # one letter per step: C coarse, F fine
     backoffs: int  # steps taken at less than the full commanded move
     render_ms: float  # summed over the steps' renders (after each move)
@@ -237,6 +239,8 @@ def run_episode(
             break
     final = torch.from_numpy(current.T_world_cam)[None]
     rotation, translation = pose_errors(final, goal)
+    start = torch.from_numpy(views[1].T_world_cam)[None]
+    centre = scene.T_world_object[:3, :3] @ asset.center + scene.T_world_object[:3, 3]
     return EpisodeResult(
         episode_id=episode.id,
         object_id=episode.object_id,
@@ -249,6 +253,8 @@ def run_episode(
         translation_error_m=float(translation[0]),
         baseline_deg=episode.baseline_deg,
         start_add=step_adds[0],
+        start_translation_m=float(pose_errors(start, goal)[1][0]),
+        target_distance_m=float(np.linalg.norm(target.T_world_cam[:3, 3] - centre)),
         stages=stages,
         backoffs=int(backoffs),
         render_ms=1000 * timing["render"],

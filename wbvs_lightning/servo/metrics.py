@@ -1,4 +1,5 @@
-"""Servo metrics: ADD (metres) and PCS_eps (share of episodes with ADD below eps)."""
+"""Servo metrics: ADD (metres), PCS_eps (share of episodes with ADD below eps), and the
+success criteria of the peers: strict (ViT-VS: 1 cm and 1 deg), CNS's and ViT-VS's."""
 
 import numpy as np
 import torch
@@ -44,6 +45,34 @@ def strict_success(translation_error_m: float, rotation_error_deg: float) -> boo
     """Strict success (ViT-VS, Felton et al.): the final camera within 1 cm and 1 deg of the
     target camera."""
     return translation_error_m < 0.01 and rotation_error_deg < 1.0
+
+
+CNS_SHARE, CNS_DEG = 0.10, 10.0
+VITVS_CUT = 0.10
+
+
+def cns_success(
+    translation_error_m: float, rotation_error_deg: float, target_distance_m: float
+) -> bool:
+    """CNS's success (Chen et al., its ``cns/benchmark``): the final translation error below
+    10 % of the target camera's distance to the scene centre (here the object's centre) and
+    the rotation error below 10 deg."""
+    return translation_error_m < CNS_SHARE * target_distance_m and rotation_error_deg < CNS_DEG
+
+
+def vitvs_success(
+    translation_error_m: float,
+    rotation_error_deg: float,
+    start_translation_m: float,
+    start_rotation_deg: float,
+) -> bool:
+    """ViT-VS's success: both errors cut by 90 % from the start (to at most a tenth of the start
+    camera's translation and rotation from the target), or strict success."""
+    cut = (
+        translation_error_m <= VITVS_CUT * start_translation_m
+        and rotation_error_deg <= VITVS_CUT * start_rotation_deg
+    )
+    return cut or strict_success(translation_error_m, rotation_error_deg)
 
 
 def pcs(add: np.ndarray, eps: float | np.ndarray) -> np.ndarray | float:

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from ...servo.loop import EpisodeResult
-from ...servo.metrics import pcs, strict_success
+from ...servo.metrics import cns_success, pcs, strict_success, vitvs_success
 from .tables import markdown_table
 
 CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
@@ -76,6 +76,21 @@ def append_result(path: Path, result: EpisodeResult) -> None:
         writer.writerow({k: row[k] for k in CSV_FIELDS})
 
 
+def _share(selected: list[dict], criterion, extra: tuple[str, ...]) -> float:
+    """The share of ``selected`` episodes meeting ``criterion(translation error, rotation
+    error, *extra fields)``; NaN where a row predates one of the ``extra`` columns."""
+    if any(math.isnan(r[k]) for r in selected for k in extra):
+        return math.nan
+    return float(
+        np.mean(
+            [
+                criterion(r["translation_error_m"], r["rotation_error_deg"], *(r[k] for k in extra))
+                for r in selected
+            ]
+        )
+    )
+
+
 def _block(selected: list[dict]) -> dict:
     add = np.array([r["add"] for r in selected])
     steps = sum(r["steps"] for r in selected)
@@ -89,14 +104,9 @@ def _block(selected: list[dict]) -> dict:
     return {
         "episodes": len(selected),
         **{f"pcs_{eps}": float(pcs(add, eps)) for eps in PCS_EPS},
-        "strict_success": float(
-            np.mean(
-                [
-                    strict_success(r["translation_error_m"], r["rotation_error_deg"])
-                    for r in selected
-                ]
-            )
-        ),
+        "strict_success": _share(selected, strict_success, ()),
+        "cns_success": _share(selected, cns_success, ("target_distance_m",)),
+        "vitvs_success": _share(selected, vitvs_success, ("start_translation_m", "baseline_deg")),
         "add_mean": float(add.mean()),
         "add_median": float(np.median(add)),
         "add_s_mean": float(np.mean([r["add_s"] for r in selected])),
@@ -146,6 +156,8 @@ TABLE_COLUMNS = [
     ("PCS_0.03", "{:.2f}", "pcs_0.03"),
     ("PCS_0.05", "{:.2f}", "pcs_0.05"),
     ("strict", "{:.2f}", "strict_success"),
+    ("CNS", "{:.2f}", "cns_success"),
+    ("ViT-VS", "{:.2f}", "vitvs_success"),
     ("ADD mean (cm)", "{:.2f}", "add_mean", 100),
     ("ADD median (cm)", "{:.2f}", "add_median", 100),
     ("ADD-S mean (cm)", "{:.2f}", "add_s_mean", 100),
