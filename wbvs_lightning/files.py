@@ -1,7 +1,7 @@
 """Files a command writes: a writability check before the work, and exclusive locks on what a
-command writes into (a servo run's folder, a sweep's folder, a
-view bank): an advisory ``flock`` on a lock file that names its holder's pid. The kernel
-releases it when the holder dies, even by ``kill -9``, so a stale lock is simply taken over."""
+command writes into (a servo run's folder, a sweep's folder, a view bank): an advisory
+``flock`` on a lock file that names its holder's pid. The kernel releases it when the holder
+dies, even by ``kill -9``, so a stale lock is simply taken over."""
 
 import fcntl
 import os
