@@ -45,13 +45,15 @@ def _batched_images(images: Array) -> np.ndarray:
         raise ValueError(
             "images hold NaN or inf values: pass finite RGB (uint8, or floats in [0, 1])"
         )
+    if images.dtype == np.uint8:  # the renderer's and a camera's kind: nothing to check
+        return images if images.ndim == 4 else images[None]
     low, high = (float(images.min()), float(images.max())) if images.size else (0.0, 0.0)
     if kind == "f" and (low < -1e-6 or high > 1 + 1e-6):
         raise ValueError(
             f"float images must lie in [0, 1] (these span {low:g}..{high:g}): divide 0-255 "
             "values by 255, or pass them as uint8"
         )
-    if kind in "iu" and images.dtype != np.uint8 and (low < 0 or high > 255):
+    if kind in "iu" and (low < 0 or high > 255):
         raise ValueError(f"integer images must hold 0-255 (these span {low:g}..{high:g})")
     if kind == "f":
         images = np.clip(np.rint(images.astype(np.float64) * 255), 0, 255).astype(np.uint8)
@@ -268,14 +270,15 @@ class PoseEstimator:
         return _like(self._relative(image_a, mask_a, image_b, mask_b, K, distance_a, K_b), image_a)
 
     def _relative(self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None) -> Tensor:
-        sizes = [_batched_images(image).shape[1:3] for image in (image_a, image_b)]
-        if K is not None and K_b is None and sizes[0] != sizes[1]:
+        rgb_a, rgb_b = _batched_images(image_a), _batched_images(image_b)
+        (height_a, width_a), (height_b, width_b) = rgb_a.shape[1:3], rgb_b.shape[1:3]
+        if K is not None and K_b is None and (height_a, width_a) != (height_b, width_b):
             raise ValueError(
-                f"the images are {sizes[0][1]}x{sizes[0][0]} and {sizes[1][1]}x{sizes[1][0]} px, "
-                "so one K cannot be both cameras': pass K_b, the intrinsics of image b"
+                f"the images are {width_a}x{height_a} and {width_b}x{height_b} px, so one K "
+                "cannot be both cameras': pass K_b, the intrinsics of image b"
             )
-        src = self.prepare(image_a, mask_a, K)
-        tar = self.prepare(image_b, mask_b, K if K_b is None else K_b)
+        src = self.prepare(rgb_a, mask_a, K)
+        tar = self.prepare(rgb_b, mask_b, K if K_b is None else K_b)
         pose = self.pose_between(src, tar)
         return self.transform_between(pose, src, tar, _distances(distance_a, len(pose)))
 

@@ -17,6 +17,7 @@ from ..servo.controllers import (
     HANDOVER_M,
     HybridController,
     LearnedController,
+    check_controller,
     make_controller,
 )
 from ..servo.episodes import (
@@ -110,6 +111,7 @@ def run_benchmark(
     the first ``strips`` episodes of each object; rewrite the reports at the end. Everything is
     checked before the first episode runs; the folder is locked while the run writes into it
     (a second run into it stops, naming the first's process)."""
+    check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
     check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)
     try:

@@ -11,9 +11,8 @@ import yaml
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
 from ..files import check_writable
-from ..servo.controllers import CONTROLLERS, DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
+from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
 from ..servo.episodes import BASELINE_DEG, CANDIDATES, generate_episodes
-from ..servo.fine import FINE_STAGES
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
 from ..sim.assets import is_mesh_path, load_objects
 from ..sim.robot import PandaKinematics, RobotSceneConfig
@@ -163,10 +162,6 @@ def servo(
         objects: only these objects' episodes.
         asset_root: folder of the YCB meshes.
     """
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller={controller!r} must be one of {', '.join(CONTROLLERS)}")
-    if fine not in FINE_STAGES:
-        raise ValueError(f"fine={fine!r} must be one of {', '.join(FINE_STAGES)}")
     out = out or default_out(controller, episodes, ckpt)
     run_benchmark(
         controller,

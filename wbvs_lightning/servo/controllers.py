@@ -206,6 +206,19 @@ DEFAULT_FINE = "features"
 HANDOVER_DEG, HANDOVER_M = 10.0, 0.03
 
 
+def check_controller(kind: str, fine: str, handover_deg: float, handover_m: float) -> None:
+    """``ValueError`` for a controller, fine stage or hand-over that cannot be built."""
+    if kind not in CONTROLLERS:
+        raise ValueError(f"controller={kind!r} must be one of {', '.join(CONTROLLERS)}")
+    if fine not in FINE_STAGES:
+        raise ValueError(f"fine={fine!r} must be one of {', '.join(FINE_STAGES)}")
+    if not (handover_deg > 0 and handover_m > 0):
+        raise ValueError(
+            f"handover_deg={handover_deg}, handover_m={handover_m}: both must be > 0 (the "
+            f"defaults: {HANDOVER_DEG}, {HANDOVER_M})"
+        )
+
+
 def make_controller(
     kind: str,
     checkpoint: str | Path | None = None,
@@ -218,15 +231,7 @@ def make_controller(
     camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
     (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
     model followed by the ``fine`` stage."""
-    if kind not in CONTROLLERS:
-        raise ValueError(f"controller={kind!r} must be one of {', '.join(CONTROLLERS)}")
-    if fine not in FINE_STAGES:
-        raise ValueError(f"fine={fine!r} must be one of {', '.join(FINE_STAGES)}")
-    if not (handover_deg > 0 and handover_m > 0):
-        raise ValueError(
-            f"handover_deg={handover_deg}, handover_m={handover_m}: both must be > 0 (the "
-            f"defaults: {HANDOVER_DEG}, {HANDOVER_M})"
-        )
+    check_controller(kind, fine, handover_deg, handover_m)
     if kind == "oracle":
         return OracleController()
     if kind in FINE_STAGES:
