@@ -78,6 +78,24 @@ def files(tmp_path: Path) -> dict[str, Path]:
         "duplicate_ids": duplicate,
         "scene_key": lambda content: content["scene"].__setitem__("zoom", 2),
         "far_joints": first("q_start", [9.0] * 7),
+        "perturbed_v1": first("perturbation", {"seed": 1, "light": None}),
+        "bad_light": lambda content: (
+            content.update(format="wbvs-servo-episodes/2"),
+            content["episodes"][0].__setitem__(
+                "perturbation",
+                {"seed": 1, "light": {"intensity": 0.0, "kelvin": 3000, "direction": [0, 0, -1]}},
+            ),
+        ),
+        "unknown_distractor": lambda content: (
+            content.update(format="wbvs-servo-episodes/2"),
+            content["episodes"][0].__setitem__(
+                "perturbation",
+                {
+                    "seed": 1,
+                    "distractors": [{"object_id": "999_x", "position": [0.7, 0], "yaw": 0}],
+                },
+            ),
+        ),
     }
     made = {name: broken_episodes(tmp_path, name, change) for name, change in episodes.items()}
     for name, content in {"list": [1, 2], "number": 3}.items():
@@ -85,6 +103,9 @@ def files(tmp_path: Path) -> dict[str, Path]:
         made[f"episodes_{name}"].write_text(json.dumps(content))
     made["episodes_dict"] = broken_episodes(
         tmp_path, "episodes_dict", lambda c: c.update(episodes={})
+    )
+    made["short_base"] = broken_episodes(
+        tmp_path, "short_base", lambda c: c.update(episodes=c["episodes"][:1])
     )
     made["text_id"] = broken_episodes(
         tmp_path, "text_id", lambda c: c["episodes"][0].__setitem__("id", "abc")
@@ -210,6 +231,9 @@ CASES = {
     "episodes with duplicate ids": (servo_oracle("{duplicate_ids}"), "used twice"),
     "episodes with an unknown scene key": (servo_oracle("{scene_key}"), "['zoom']"),
     "episodes with unreachable joints": (servo_oracle("{far_joints}"), "outside the joint limits"),
+    "a perturbation in a format 1 file": (servo_oracle("{perturbed_v1}"), "a perturbation needs"),
+    "a light of no intensity": (servo_oracle("{bad_light}"), "light needs intensity > 0"),
+    "an unknown distractor": (servo_oracle("{unknown_distractor}"), "unknown distractor(s)"),
     "servo with a loop setting out of range": (
         ["servo", "--controller", "oracle", "--loop.min_progress", "1.5"],
         "min_progress=1.5 must lie in (0, 1]",
@@ -315,6 +339,41 @@ CASES = {
         "candidates=1 must be at least 2",
     ),
     "make-episodes out a directory": (["make-episodes", "--out", "{folder}"], "is a directory"),
+    "make-episodes unknown perturbation": (
+        ["make-episodes", "--out", "{folder}/e.json", "--perturb", "light,fog"],
+        "['fog'] unknown; kinds: light,distractors,occluder,noise,intrinsics",
+    ),
+    "make-episodes unknown protocol": (
+        ["make-episodes", "--out", "{folder}/e.json", "--protocol", "cms"],
+        "protocol='cms' must be one of hemisphere, cns",
+    ),
+    "make-episodes more distractors than objects": (
+        [
+            "make-episodes",
+            "--out",
+            "{folder}/e.json",
+            "--base",
+            "{short_base}",
+            "--perturb",
+            "distractors",
+            "--distractors",
+            "12",
+            "12",
+        ],
+        "12 distractors asked for",
+    ),
+    "make-episodes from a perturbed base": (
+        [
+            "make-episodes",
+            "--out",
+            "{folder}/e.json",
+            "--base",
+            "ycb6_perturbed.json",
+            "--perturb",
+            "light",
+        ],
+        "is perturbed already",
+    ),
     "make-episodes unknown object": (
         ["make-episodes", "--out", "{folder}/e.json", "--objects", "999_foo"],
         "999_foo",

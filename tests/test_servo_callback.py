@@ -1,3 +1,5 @@
+import pytest
+
 from tests.test_cli import ROOT, fit
 from wbvs_lightning.callbacks.servo_eval import spread_over_objects
 from wbvs_lightning.servo.episodes import load_episodes
@@ -9,13 +11,15 @@ SERVO_CALLBACK = [
 ]
 
 
-def test_servo_callback_logs_pcs_and_add(tmp_path):
+@pytest.mark.parametrize("episodes", ["ycb6.json", "ycb6_perturbed.json"])
+def test_servo_callback_logs_pcs_and_add(tmp_path, episodes):
     run = fit(
         tmp_path,
         "--trainer.max_steps=4",
         "--data.train_pairs=8",
         "--data.batch_size=4",  # two steps per epoch
         *SERVO_CALLBACK,
+        f"--trainer.callbacks.episodes={episodes}",
     )
     header = (run / "metrics.csv").read_text().splitlines()[0].split(",")
     assert {"val/pcs_0.03", "val/add"} <= set(header)

@@ -34,7 +34,8 @@ def _summary(function) -> str:
 def tool_parser(name: str) -> ArgumentParser:
     """The options of tool ``name``, from its function's signature and docstring: a parameter
     without a default is positional, or a required option if keyword-only; a list takes
-    several values (``--objects a b``), a fixed tuple its count (``--baseline_deg 30 150``); a
+    several values (``--objects a b``), a fixed tuple (or one that may be None) its count
+    (``--baseline_deg 30 150``); a
     bool is a flag (``--overwrite`` / ``--no_overwrite``); a dataclass gives nested options
     (``--loop.max_steps``)."""
     function = TOOLS[name]
@@ -48,7 +49,8 @@ def tool_parser(name: str) -> ArgumentParser:
         kind, default = parameter.annotation, parameter.default
         required = default is inspect.Parameter.empty
         item = None if parameter.name == FIT_ARGS else _list_item(kind)
-        fixed = typing.get_args(kind) if typing.get_origin(kind) is tuple else ()
+        inner = _optional_inner(kind)
+        fixed = typing.get_args(inner) if typing.get_origin(inner) is tuple else ()
         if kind is bool:
             own[parameter.name] = {"action": ActionYesNo, "default": default}
         elif item is not None:
@@ -61,7 +63,7 @@ def tool_parser(name: str) -> ArgumentParser:
             continue
         positional = required and parameter.kind is not inspect.Parameter.KEYWORD_ONLY
         if not required:  # argparse fills a tuple's items in place: give it a list
-            own[parameter.name]["default"] = list(default) if fixed else default
+            own[parameter.name]["default"] = list(default) if fixed and default else default
         elif not positional:
             own[parameter.name]["required"] = True
         flag = parameter.name if positional else f"--{parameter.name}"
@@ -70,11 +72,17 @@ def tool_parser(name: str) -> ArgumentParser:
     return parser
 
 
+def _optional_inner(kind):
+    """``X`` of ``X | None``, else ``kind``."""
+    options = [k for k in typing.get_args(kind) if k is not type(None)]
+    return (
+        options[0] if typing.get_origin(kind) not in (list, tuple) and len(options) == 1 else kind
+    )
+
+
 def _list_item(kind):
     """``X`` of ``list[X]`` or ``list[X] | None``, else ``None``."""
-    options = [k for k in typing.get_args(kind) if k is not type(None)]
-    if typing.get_origin(kind) is not list and len(options) == 1:
-        kind = options[0]
+    kind = _optional_inner(kind)
     return typing.get_args(kind)[0] if typing.get_origin(kind) is list else None
 
 

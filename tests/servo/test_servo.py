@@ -142,7 +142,10 @@ def test_ibvs_failure_on_a_wide_baseline_is_recorded(episodes, assets, kinematic
     ibvs = make_controller("ibvs", K=SCENE.K.numpy())
     result = run_episode(wide, assets[0], scene, kinematics, ibvs, LoopConfig(max_steps=5))
     # wide baselines defeat local feature matching: no match survives, the object is "lost"
-    assert result.status == "lost_object" and result.steps == 0
+    # after the arm held still for every look it had
+    assert result.status == "lost_object" and result.stages == "HHHHH"
+    result = run_episode(wide, assets[0], scene, kinematics, ibvs, LoopConfig(hold_steps=2))
+    assert result.status == "lost_object" and result.stages == "HH"
     assert result.add == pytest.approx(result.start_add, abs=1e-6) and result.add > 0.03
 
 
@@ -496,6 +499,10 @@ def test_hybrid_hands_over_on_a_small_or_stalled_move_and_falls_back_when_blind(
         ("coarse", False),  # the fall-back: one coarse step
         ("fine", True),
     ]
+    # after the hand-over, a blind look with a far coarse move (25 deg) holds still instead
+    far = HybridController(ScriptedCoarse([5, 25]), ScriptedFine([True, False]))
+    far.reset()
+    assert far.command(current, target).stage == "fine" and far.command(current, target) is None
     # a coarse move that stops shrinking (30 after 20 deg) also hands over
     stalled = HybridController(ScriptedCoarse([20, 30]), ScriptedFine([True]))
     stalled.reset()

@@ -47,14 +47,15 @@ class ServoEvalCallback(L.Callback):
         self._setup = None
 
     def _prepare(self, datamodule):
-
         root = resolve_asset_root(datamodule.hparams.asset_root)
         episodes, scene = load_episodes(
             self.episodes_file, available_objects(root), datamodule.object_ids
         )
         assets = {a.object_id: a for a in datamodule.assets}
         chosen = spread_over_objects(episodes, self.max_episodes)
-        scenes = {o: PandaScene(assets[o], scene) for o in {e.object_id for e in chosen}}
+        scenes = {
+            o: PandaScene(assets[o], scene, asset_root=root) for o in {e.object_id for e in chosen}
+        }
         return chosen, scenes, assets, PandaKinematics(), LoopConfig(max_steps=self.max_steps)
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module) -> None:

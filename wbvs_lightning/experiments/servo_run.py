@@ -153,7 +153,9 @@ def run_benchmark(
         bar = tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True)
         for episode in bar:
             asset = assets[episode.object_id]
-            scene = scenes.setdefault(episode.object_id, PandaScene(asset, scene_config))
+            scene = scenes.setdefault(
+                episode.object_id, PandaScene(asset, scene_config, asset_root=asset_root)
+            )
             result = run_episode(episode, asset, scene, kinematics, controller, loop)
             append_result(csv_path, result)
             if episode.id in stripped:

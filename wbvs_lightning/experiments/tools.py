@@ -3,6 +3,7 @@ from the function's signature and docstring (jsonargparse), so every default is 
 and every tool takes ``--config <yaml>`` and ``--print_config``. A tool prints what it made."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -12,10 +13,19 @@ from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
 from ..files import check_writable
 from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
-from ..servo.episodes import BASELINE_DEG, CANDIDATES, generate_episodes
+from ..servo.episodes import (
+    CANDIDATES,
+    CNS_POSITION,
+    check_generation,
+    default_baseline,
+    generate_episodes,
+    load_episodes,
+    perturb_episodes,
+)
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
-from ..sim.assets import is_mesh_path, load_objects
+from ..sim.assets import available_objects, is_mesh_path, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, RobotSceneConfig
+from ..sim.world import DEFAULT_RANGES
 from . import bench_data as data_benchmark
 from .bench_train import compare_variants, measure_training_throughput
 from .lightning import lightning_cli
@@ -186,41 +196,69 @@ def make_episodes(
     objects: list[str] = DEFAULT_OBJECTS,
     per_object: int = 8,
     seed: int = 0,
-    baseline_deg: tuple[float, float] = BASELINE_DEG,
+    protocol: str = "hemisphere",
+    baseline_deg: tuple[float, float] | None = None,
+    perturb: list[str] = [],  # noqa: B006 - read only; the CLI's default
+    distractors: tuple[int, int] = DEFAULT_RANGES.distractors,
     candidates: int = CANDIDATES,
+    base: str | None = None,
     overwrite: bool = False,
     asset_root: str | None = None,
 ) -> None:
-    """Generate a seeded, reachable wide-baseline episodes file.
+    """Generate a seeded, reachable wide-baseline episodes file, perturbed if asked.
 
     Args:
         out: the episodes JSON to write.
         objects: YCB ids or mesh files.
         per_object: episodes per object.
         seed: the file's seed.
-        baseline_deg: the start-to-target rotation's range (low, high).
+        protocol: hemisphere (Table I) or cns (CNS's benchmark poses, the object at 0.4, 0).
+        baseline_deg: the start-to-target rotation's range (low, high); default 30 150, or
+            3 180 for cns.
+        perturb: perturbation kinds, comma-separated or several: light, distractors,
+            occluder, noise, intrinsics; episodes take each kind alone, then all, in turn.
+        distractors: how many distractors (low, high) an episode with them has.
         candidates: camera poses tried per object.
+        base: an episodes file whose episodes (poses, objects, scene) are perturbed instead of
+            new ones (objects, per_object, protocol, baseline_deg, candidates unused).
         overwrite: replace an existing out.
-        asset_root: folder of the YCB meshes.
+        asset_root: folder of the YCB meshes (distractors are drawn from all of it).
     """
+    kinds = tuple(kind for entry in perturb for kind in entry.split(",") if kind)
+    baseline_deg = tuple(baseline_deg or default_baseline(protocol))
+    check_generation(per_object, baseline_deg, candidates, protocol, kinds)
+    ranges = replace(DEFAULT_RANGES, distractors=tuple(distractors))
     if out.is_dir():
         raise FileExistsError(f"--out={out} is a directory: name the episodes file to write")
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
     check_writable(out.parent, "--out's folder")
-    objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects]
-    assets = load_objects(objects, asset_root)
-    scene = RobotSceneConfig()
-    made = generate_episodes(
-        objects,
-        {object_id: asset.center for object_id, asset in zip(objects, assets, strict=True)},
-        per_object,
-        scene,
-        PandaKinematics(),
-        seed,
-        baseline_deg=tuple(baseline_deg),
-        candidates=candidates,
-    )
+    if base is not None:
+        made, scene = load_episodes(base, None)
+        if any(e.perturbation is not None for e in made):
+            raise ValueError(f"--base={base} is perturbed already: name an unperturbed file")
+        objects = sorted({e.object_id for e in made})
+        assets = load_objects(objects, asset_root)
+    else:
+        objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects]
+        assets = load_objects(objects, asset_root)
+        position = CNS_POSITION if protocol == "cns" else RobotSceneConfig.object_position
+        scene = RobotSceneConfig(object_position=position)
+        made = generate_episodes(
+            objects,
+            {object_id: asset.center for object_id, asset in zip(objects, assets, strict=True)},
+            per_object,
+            scene,
+            PandaKinematics(),
+            seed,
+            baseline_deg=baseline_deg,
+            candidates=candidates,
+            protocol=protocol,
+        )
+    if kinds:
+        pool = load_objects(available_objects(resolve_asset_root(asset_root)), asset_root)
+        by_id = {asset.object_id: asset for asset in [*assets, *pool]}
+        made = perturb_episodes(made, kinds, by_id, pool, scene, seed, ranges, asset_root)
     save_episodes(out, made, scene)
     print(f"wrote {len(made)} episodes to {out}")
 

@@ -45,7 +45,13 @@ from .rotations import (
     rotation_6d_to_matrix,
     rotation_angle,
 )
-from .sampling import sample_camera_poses, sample_hemisphere, sample_poses_near, sample_roll
+from .sampling import (
+    sample_camera_poses,
+    sample_hemisphere,
+    sample_poses_near,
+    sample_roll,
+    sample_tabletop_poses,
+)
 
 __all__ = [
     "Centering",
@@ -76,6 +82,7 @@ __all__ = [
     "rotation_angle",
     "rotation_translation_to_transform",
     "sample_camera_poses",
+    "sample_tabletop_poses",
     "sample_hemisphere",
     "sample_poses_near",
     "sample_roll",

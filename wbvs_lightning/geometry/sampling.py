@@ -81,3 +81,32 @@ def sample_poses_near(
     turned[:, :3, 3] = center - (rotation @ center[:, None])[..., 0]
     turned[:, 3, 3] = 1
     return turned @ transform_world_cam
+
+
+def sample_tabletop_poses(
+    n: int,
+    center: Tensor,
+    radius_range: tuple[float, float],
+    elevation_range: tuple[float, float],
+    roll_range: tuple[float, float],
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """``(n, 4, 4)`` OpenCV camera poses ``T_world_cam`` as CNS's benchmark draws them: on a
+    sphere about the ``(3,)`` world ``center`` at a radius uniform in ``radius_range``, an
+    elevation uniform in ``elevation_range`` (radians above the table), any azimuth, looking at
+    ``center`` with a roll uniform in ``roll_range`` (radians; 0: ``look_at_to_pose``'s)."""
+    low, high = radius_range
+    if not 0 < low <= high:
+        raise ValueError(f"radius_range={radius_range!r} must satisfy 0 < min <= max (metres)")
+    if not 0 <= elevation_range[0] <= elevation_range[1] <= 0.5 * math.pi:
+        raise ValueError(f"elevation_range={elevation_range!r} must lie in [0, pi/2] rad")
+    u = torch.rand(n, 4, generator=generator, dtype=torch.float64)
+    radius = low + (high - low) * u[:, 0]
+    elevation = elevation_range[0] + (elevation_range[1] - elevation_range[0]) * u[:, 1]
+    azimuth = (2 * u[:, 2] - 1) * math.pi
+    roll = roll_range[0] + (roll_range[1] - roll_range[0]) * u[:, 3]
+    direction = torch.stack(
+        [elevation.cos() * azimuth.cos(), elevation.cos() * azimuth.sin(), elevation.sin()], -1
+    )
+    eye = center.double() + direction * radius[:, None]
+    return look_at_to_pose(eye, center.double().expand_as(eye), roll).float()

@@ -54,6 +54,10 @@ class Controller:
         ``None`` to end the episode as ``ik_failed``."""
         return None
 
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        """The ``(3, 3)`` camera matrix to believe from now on (the loop sets it per
+        episode; a perturbed episode's may be off the camera's)."""
+
 
 class OracleController(Controller):
     """Ground truth: the target camera pose itself. The ceiling that IK and control allow."""
@@ -78,6 +82,9 @@ class StageController(Controller):
 
     def reset(self) -> None:
         self.stage.reset()
+
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        self.stage.set_intrinsics(K)
 
     def command(self, current: View, target: View) -> Command | None:
         pose = self.stage.next_camera_pose(current, target)
@@ -107,6 +114,11 @@ class LearnedController(Controller):
         self.name = name
         self.K = K
         self.prepared_target = TargetCache(self._target)
+
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        if self.K is None or not np.array_equal(self.K, K):
+            self.prepared_target = TargetCache(self._target)  # prepared with the old K
+        self.K = np.asarray(K, dtype=np.float64)
 
     def _prepare(self, view: View) -> dict[str, torch.Tensor]:
         return self.estimator.prepare(view.rgb[None], view.mask[None], self.K)
@@ -139,7 +151,9 @@ class HybridController(Controller):
     fine stage finishes. The coarse stage runs until its commanded move is below
     ``handover_deg`` and ``handover_m``, or stops shrinking (its larger part, in units of those
     thresholds, no smaller than the step before); from then on the fine stage acts whenever it
-    can see enough, and a look on which it cannot falls back to one coarse step."""
+    can see enough, and a look on which it cannot falls back to one coarse step, if that step
+    is small (within ``FALLBACK_LIMIT`` times the thresholds): a far jump commanded from near
+    the target is a wrong estimate, and the arm holds still instead (``None``)."""
 
     def __init__(
         self,
@@ -157,6 +171,10 @@ class HybridController(Controller):
         self.handed_over, self.last_move = False, np.inf
         self.fine.reset()
 
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        self.coarse.set_intrinsics(K)
+        self.fine.set_intrinsics(K)
+
     def _fine(self, current: View, target: View) -> Command | None:
         pose = self.fine.next_camera_pose(current, target)
         return None if pose is None else fine_command(self.fine, pose)
@@ -165,23 +183,30 @@ class HybridController(Controller):
         if self.handed_over and (fine := self._fine(current, target)) is not None:
             return fine
         coarse = self.coarse.command(current, target)
-        if coarse is None or self.handed_over:
-            return None if coarse is None else Command(coarse.T_world_cam, "coarse", final=False)
-        rotation, translation = pose_errors(
-            torch.from_numpy(np.asarray(coarse.T_world_cam, np.float64))[None],
-            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
-        )
-        # the move in units of the hand-over thresholds: below 1 is small
-        move = max(
-            float(np.degrees(float(rotation[0]))) / self.handover_deg,
-            float(translation[0]) / self.handover_m,
-        )
+        if coarse is None:
+            return None
+        move = self._move(coarse, current)
+        if self.handed_over:
+            if move > FALLBACK_LIMIT:
+                return None
+            return Command(coarse.T_world_cam, "coarse", final=False)
         stalled, self.last_move = move >= self.last_move, move
         if move < 1 or stalled:
             self.handed_over = True
             if (fine := self._fine(current, target)) is not None:
                 return fine
         return Command(coarse.T_world_cam, "coarse", final=False)
+
+    def _move(self, command: Command, current: View) -> float:
+        """The commanded move in units of the hand-over thresholds: below 1 is small."""
+        rotation, translation = pose_errors(
+            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
+            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
+        )
+        return max(
+            float(np.degrees(float(rotation[0]))) / self.handover_deg,
+            float(translation[0]) / self.handover_m,
+        )
 
     def unreachable(self, current: View, target: View) -> Command | None:
         """An unreachable coarse command is a wrong estimate (the target is reachable): the
@@ -202,8 +227,9 @@ CONTROLLERS = (
     *(name for name in FINE_STAGES if "+" not in name),
     "oracle",
 )
-DEFAULT_FINE = "features"
+DEFAULT_FINE = "features+photometric"
 HANDOVER_DEG, HANDOVER_M = 10.0, 0.03
+FALLBACK_LIMIT = 2.0  # the largest coarse fall-back after the hand-over, in hand-over units
 
 
 def check_controller(kind: str, fine: str, handover_deg: float, handover_m: float) -> None:

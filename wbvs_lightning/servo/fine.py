@@ -25,6 +25,7 @@ import torch
 from ..geometry import (
     axis_angle_to_matrix,
     points_to_rigid_transform,
+    rotation_angle,
     rotation_translation_to_transform,
     twist_to_transform,
 )
@@ -45,10 +46,11 @@ def fine_stage(name: str):
 
 
 def object_distance(view: View) -> float | None:
-    """Median depth (m) of the visible object, or ``None`` if it is not seen."""
-    if not view.mask.any():
-        return None
-    return float(np.median(view.depth[view.mask]))
+    """Median depth (m) of the visible object where the depth is valid (> 0), or ``None`` if
+    it is not seen with depth."""
+    depth = view.depth[view.mask]
+    depth = depth[depth > 0]
+    return float(np.median(depth)) if len(depth) else None
 
 
 def point_interaction(x: np.ndarray, y: np.ndarray, inverse_depth: np.ndarray) -> np.ndarray:
@@ -70,9 +72,14 @@ class FineStage:
 
     name = "fine"
     settled = True  # whether a small move of this stage's may end the episode
+    doubtful = False  # whether the stage distrusts its last move (a chain then tries the next)
+    K: np.ndarray  # the (3, 3) camera matrix it believes
 
     def reset(self) -> None:
         """Forget the last episode."""
+
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        self.K = np.asarray(K, dtype=np.float64)
 
     def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
         raise NotImplementedError
@@ -91,12 +98,22 @@ class TargetCache:
 
 
 class _SiftMatcher:
-    """SIFT keypoints on the (dilated) object mask and Lowe-ratio matches between two views."""
+    """SIFT keypoints on the (dilated) object mask and Lowe-ratio matches between two views.
+    An object seen small (far away) is cut out and enlarged until it spans ``min_object_px``
+    (at most ``max_zoom`` times), so that it gives keypoints at all; they are mapped back to
+    the full image."""
 
-    def __init__(self, ratio: float, contrast_threshold: float) -> None:
+    def __init__(
+        self,
+        ratio: float,
+        contrast_threshold: float,
+        min_object_px: int = 160,
+        max_zoom: float = 3.0,
+    ) -> None:
         import cv2
 
         self.ratio = ratio
+        self.min_object_px, self.max_zoom = min_object_px, max_zoom
         self.sift = cv2.SIFT_create(contrastThreshold=contrast_threshold)
         self.matcher = cv2.BFMatcher(cv2.NORM_L2)
         self.target_features = TargetCache(self.features)
@@ -107,8 +124,26 @@ class _SiftMatcher:
 
         gray = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY)
         mask = cv2.dilate(view.mask.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
-        keys, descriptors = self.sift.detectAndCompute(gray, mask)
-        return _keypoints(keys), descriptors
+        rows, columns = np.nonzero(mask)
+        if not len(rows):
+            return np.zeros((0, 2), np.float32), None
+        extent = max(rows.max() - rows.min(), columns.max() - columns.min()) + 1
+        zoom = float(np.clip(self.min_object_px / extent, 1.0, self.max_zoom))
+        if zoom == 1.0:
+            keys, descriptors = self.sift.detectAndCompute(gray, mask)
+            return _keypoints(keys), descriptors
+        pad = 8
+        top, left = max(rows.min() - pad, 0), max(columns.min() - pad, 0)
+        bottom = min(rows.max() + pad + 1, gray.shape[0])
+        right = min(columns.max() + pad + 1, gray.shape[1])
+        size = (round((right - left) * zoom), round((bottom - top) * zoom))
+        crop = cv2.resize(gray[top:bottom, left:right], size, interpolation=cv2.INTER_CUBIC)
+        crop_mask = cv2.resize(mask[top:bottom, left:right], size, interpolation=cv2.INTER_NEAREST)
+        keys, descriptors = self.sift.detectAndCompute(crop, crop_mask)
+        # resize maps pixel centres (package convention, +0.5) by the exact scale per axis
+        scale = np.array([size[0] / (right - left), size[1] / (bottom - top)], np.float32)
+        pixels = _keypoints(keys) / scale + np.array([left, top], np.float32)
+        return pixels.astype(np.float32), descriptors
 
     def match(self, current: View, target: View) -> tuple[np.ndarray, np.ndarray]:
         """Matched pixels ``(M, 2)`` in the current and the target view (``M`` may be 0)."""
@@ -135,13 +170,30 @@ def _keypoints(keys) -> np.ndarray:
     return np.array([k.pt for k in keys], dtype=np.float32).reshape(-1, 2) + 0.5
 
 
+SMOOTH_DEPTH_M = 0.005
+
+
 def back_project(view: View, pixels: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame points ``(N, 3)`` of ``(N, 2)`` pixels from the view's depth, and which of
-    them lie on the object (mask set, depth positive)."""
-    columns = np.clip(pixels[:, 0].astype(np.int64), 0, view.depth.shape[1] - 1)
-    rows = np.clip(pixels[:, 1].astype(np.int64), 0, view.depth.shape[0] - 1)
+    them lie on the object (mask set, depth positive). The depth is interpolated bilinearly
+    between the four nearest pixel centres where they all lie on the object within
+    ``SMOOTH_DEPTH_M`` of each other (a keypoint sits between pixels), else taken at the
+    pixel itself."""
+    height, width = view.depth.shape
+    columns = np.clip(pixels[:, 0].astype(np.int64), 0, width - 1)
+    rows = np.clip(pixels[:, 1].astype(np.int64), 0, height - 1)
     depth = view.depth[rows, columns].astype(np.float64)
     valid = view.mask[rows, columns] & (depth > 0)
+    x = np.clip(pixels[:, 0] - 0.5, 0, width - 1.001)
+    y = np.clip(pixels[:, 1] - 0.5, 0, height - 1.001)
+    left, top = x.astype(np.int64), y.astype(np.int64)
+    corners = [(top + dy, left + dx) for dy in (0, 1) for dx in (0, 1)]
+    near = np.stack([view.depth[r, c] for r, c in corners], 1).astype(np.float64)
+    on_object = np.stack([view.mask[r, c] for r, c in corners], 1).all(1) & (near > 0).all(1)
+    smooth = on_object & (near.max(1) - near.min(1) < SMOOTH_DEPTH_M)
+    fx, fy = (x - left)[:, None], (y - top)[:, None]
+    weights = np.concatenate([(1 - fy) * (1 - fx), (1 - fy) * fx, fy * (1 - fx), fy * fx], 1)
+    depth = np.where(valid & smooth, (weights * near).sum(1), depth)
     rays = np.concatenate([pixels, np.ones((len(pixels), 1))], 1) @ np.linalg.inv(K).T
     return rays * depth[:, None], valid
 
@@ -153,7 +205,14 @@ class FeatureStage(FineStage):
     reprojection error of the target's inlier points in the current image minimised, gives
     ``T_cur_tar`` and so the target camera pose. It acts only on evidence: at least
     ``min_inliers`` inliers within ``inlier_m`` metres, a share ``min_inlier_share`` of the
-    matches; otherwise ``None``."""
+    matches; otherwise ``None``.
+
+    Convergence is checked on the image, not on the estimate: the stage is ``settled`` (its
+    small move may end the episode) only while the inliers' pixels in the current and the
+    target image lie within ``settle_px`` of each other (median, at 384 px; scaled with the
+    image width). A small estimated move (under ``doubt_m`` and ``doubt_deg``) that the image
+    contradicts is a wrong estimate (matches on a small or flat patch, depth off at edges):
+    the stage marks it ``doubtful``, so that the next stage of a chain refines from there."""
 
     name = "features"
 
@@ -167,12 +226,21 @@ class FeatureStage(FineStage):
         contrast_threshold: float = 0.02,
         iterations: int = 256,
         seed: int = 0,
+        settle_px: float = 1.0,
+        doubt_m: float = 0.01,
+        doubt_deg: float = 1.0,
     ) -> None:
         self.K = np.asarray(K, dtype=np.float64)
         self.min_inliers, self.min_inlier_share = min_inliers, min_inlier_share
         self.inlier_m, self.iterations, self.seed = inlier_m, iterations, seed
+        self.settle_px, self.doubt_m, self.doubt_deg = settle_px, doubt_m, doubt_deg
         self.matcher = _SiftMatcher(ratio, contrast_threshold)
         self.inliers = 0  # of the last estimate, for reports and tests
+        self.reset()
+
+    def reset(self) -> None:
+        self.pixel_offset = math.inf  # median inlier offset (px at 384) between the two images
+        self.settled = self.doubtful = False
 
     def relative_pose(self, current: View, target: View) -> torch.Tensor | None:
         """``T_cur_tar`` ``(4, 4)`` float64, or ``None`` without enough 3D-consistent matches."""
@@ -200,9 +268,12 @@ class FeatureStage(FineStage):
         self.inliers = int(best.sum())
         if self.inliers < self.min_inliers or self.inliers < self.min_inlier_share * len(a):
             return None
-        return self._reprojection_fit(
-            transform, b[best].numpy(), pixels_current[valid][best.numpy()]
-        )
+        inliers = best.numpy()
+        offsets = pixels_current[valid][inliers] - pixels_target[valid][inliers]
+        scale = 384.0 / current.rgb.shape[1]
+        self.pixel_offset = float(np.median(np.linalg.norm(offsets, axis=1))) * scale
+        self.settled = self.pixel_offset < self.settle_px
+        return self._reprojection_fit(transform, b[best].numpy(), pixels_current[valid][inliers])
 
     def _reprojection_fit(
         self, T_a_b: torch.Tensor, points_b: np.ndarray, pixels_a: np.ndarray
@@ -227,8 +298,16 @@ class FeatureStage(FineStage):
         return (predicted - a).norm(dim=-1) < self.inlier_m
 
     def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        self.settled = self.doubtful = False
         T_cur_tar = self.relative_pose(current, target)
-        return None if T_cur_tar is None else _move(current, T_cur_tar)
+        if T_cur_tar is None:
+            return None
+        small = (
+            float(T_cur_tar[:3, 3].norm()) < self.doubt_m
+            and math.degrees(float(rotation_angle(T_cur_tar[:3, :3]))) < self.doubt_deg
+        )
+        self.doubtful = small and not self.settled  # the image says the camera is not there
+        return _move(current, T_cur_tar)
 
 
 @fine_stage("photometric")
@@ -240,7 +319,8 @@ class PhotometricStage(FineStage):
     error is ``e = I - I*`` on the pixels of the target's or the current object mask (dilated); each
     pixel's interaction row is ``-(grad I)^T L_x`` with ``L_x`` the point interaction matrix at
     the pixel's depth, averaged between the current and the target image (the ESM form, which
-    widens the basin). One look gives one Levenberg-Marquardt step
+    widens the basin); both images are normalised to zero mean and unit spread on that region
+    first, so a changed light does not read as motion. One look gives one Levenberg-Marquardt step
     ``v = -(H + mu diag H)^-1 L^T e`` with ``H = L^T L``, as a camera twist for unit time; ``mu``
     is halved when the mean squared error fell since the last look and doubled when it rose.
     ``settled`` (may end the episode) only while the error falls at the finest blur. ``None``
@@ -258,7 +338,7 @@ class PhotometricStage(FineStage):
         dilate_px: int = 4,
         max_blur_px: float = 8.0,
     ) -> None:
-        self.K_full = np.asarray(K, dtype=np.float64)
+        self.K = np.asarray(K, dtype=np.float64)
         self.image_size, self.blur_px, self.max_blur_px = image_size, blur_px, max_blur_px
         self.mu0, self.min_overlap, self.dilate_px = mu, min_overlap, dilate_px
         self.target_image = TargetCache(self._prepare)
@@ -279,8 +359,9 @@ class PhotometricStage(FineStage):
         depth = cv2.resize(view.depth, (size, size), interpolation=cv2.INTER_NEAREST)
         fallback = object_distance(view) or 1.0
         depth = np.where(depth > 0, depth, fallback).astype(np.float64)
-        focal = self.K_full[0, 0] * size / view.rgb.shape[1]
-        return {"gray": gray, "mask": mask, "depth": depth, "focal": focal}
+        focal = self.K[0, 0] * size / view.rgb.shape[1]
+        center = self.K[:2, 2] * size / view.rgb.shape[1]
+        return {"gray": gray, "mask": mask, "depth": depth, "focal": focal, "center": center}
 
     @staticmethod
     def _smoothed(image: dict[str, np.ndarray], blur_px: float) -> dict[str, np.ndarray]:
@@ -294,6 +375,18 @@ class PhotometricStage(FineStage):
             **image,
             "gray": gray.astype(np.float64),
             "gradient": np.stack(gradient, -1) * image["focal"],
+        }
+
+    @staticmethod
+    def _normalised(image: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Grey levels (and gradients) at zero mean and unit spread over ``rows``: a light
+        that scales or shifts the intensities leaves the error unchanged."""
+        values = image["gray"][rows]
+        mean, spread = values.mean(), max(float(values.std()), 1e-6)
+        return {
+            **image,
+            "gray": (image["gray"] - mean) / spread,
+            "gradient": image["gradient"] / spread,
         }
 
     def _interaction(self, image: dict[str, np.ndarray], x, y, rows) -> np.ndarray:
@@ -318,10 +411,10 @@ class PhotometricStage(FineStage):
         now, goal = self._smoothed(now, blur), self._smoothed(goal, blur)
         kernel = np.ones((2 * self.dilate_px + 1,) * 2, np.uint8)
         rows = cv2.dilate(union.astype(np.uint8), kernel) > 0
-        size = self.image_size
         v, u = np.nonzero(rows)
-        x = (u + 0.5 - size / 2) / goal["focal"]
-        y = (v + 0.5 - size / 2) / goal["focal"]
+        x = (u + 0.5 - goal["center"][0]) / goal["focal"]
+        y = (v + 0.5 - goal["center"][1]) / goal["focal"]
+        now, goal = self._normalised(now, rows), self._normalised(goal, rows)
         interaction = 0.5 * (
             self._interaction(now, x, y, rows) + self._interaction(goal, x, y, rows)
         )
@@ -351,7 +444,9 @@ class IBVSStage(FineStage):
     ) -> None:
         self.K = np.asarray(K, dtype=np.float64)
         self.gain, self.min_matches = gain, min_matches
-        self.matcher = _SiftMatcher(ratio, contrast_threshold=0.04)
+        self.matcher = _SiftMatcher(
+            ratio, contrast_threshold=0.04, min_object_px=0
+        )  # as in the paper
 
     def matches(self, current: View, target: View) -> tuple[np.ndarray, np.ndarray] | None:
         """Inlier pixel pairs ``(N, 2)`` current, target; ``None`` if too few."""
@@ -382,26 +477,40 @@ class IBVSStage(FineStage):
 
 
 class StageChain(FineStage):
-    """Fine stages tried in order on each look: the first that can act does."""
+    """Fine stages tried in order on each look: the first that can act, and does not doubt
+    its estimate (a stage's ``doubtful``), does; a doubtful move is kept for when no later
+    stage can act. ``settled`` is the acting stage's."""
 
     def __init__(self, *stages) -> None:
         self.stages = stages
         self.name = "+".join(stage.name for stage in stages)
+        self.acting: FineStage | None = None
 
     def reset(self) -> None:
         for stage in self.stages:
             stage.reset()
 
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        for stage in self.stages:
+            stage.set_intrinsics(K)
+
     @property
     def settled(self) -> bool:
-        return all(stage.settled for stage in self.stages)
+        return self.acting is not None and self.acting.settled
 
     def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        fallback = self.acting = None
         for stage in self.stages:
             pose = stage.next_camera_pose(current, target)
-            if pose is not None:
+            if pose is not None and not stage.doubtful:
+                self.acting = stage
                 return pose
-        return None
+            if pose is not None and fallback is None:
+                fallback = (stage, pose)
+        if fallback is None:
+            return None
+        self.acting, pose = fallback
+        return pose
 
 
 @fine_stage("features+photometric")

@@ -24,7 +24,10 @@ class LoopConfig:
     is, the arm moves to the reachable pose nearest the command if that closes at least
     ``min_progress`` of the distance to it (``None``: the episode ends ``ik_failed``). A stage
     whose command is ``final`` ends the episode once its estimated move is below
-    ``stop_translation_m`` and ``stop_rotation_deg``."""
+    ``stop_translation_m`` and ``stop_rotation_deg``. Where the controller cannot act (the
+    object hidden, e.g. by something passing in front), the arm holds still and looks again,
+    up to ``hold_steps`` looks in a row (each a step), before the episode ends
+    ``lost_object``."""
 
     max_steps: int = 30
     coarse_gain: float = 1.0
@@ -33,6 +36,7 @@ class LoopConfig:
     min_progress: float | None = 0.2
     stop_translation_m: float = 0.002
     stop_rotation_deg: float = 0.3
+    hold_steps: int = 5
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:
@@ -46,6 +50,8 @@ class LoopConfig:
             raise ValueError(f"min_progress={self.min_progress} must lie in (0, 1], or be None")
         if self.stop_translation_m <= 0 or self.stop_rotation_deg <= 0:
             raise ValueError("stop_translation_m and stop_rotation_deg must be positive")
+        if self.hold_steps < 0:
+            raise ValueError(f"hold_steps={self.hold_steps} must be >= 0")
 
     def gain(self, stage: str) -> float:
         return self.fine_gain if stage == "fine" else self.coarse_gain
@@ -76,10 +82,11 @@ class EpisodeResult:
     rotation_error_deg: float
     translation_error_m: float
     baseline_deg: float
+    perturbations: str  # the episode's perturbation kinds joined by +, or none
     start_add: float  # metres, ADD of the start pose
     start_translation_m: float  # metres between the start and the target camera
     target_distance_m: float  # metres from the target camera to the object's centre
-    stages: str  # one letter per step: C coarse, F fine
+    stages: str  # one letter per step: C coarse, F fine, H held still (nothing to act on)
     backoffs: int  # steps taken at less than the full commanded move
     render_ms: float  # summed over the steps' renders (after each move)
     estimate_ms: float  # summed over the steps' controller calls
@@ -169,10 +176,18 @@ def run_episode(
     config: LoopConfig = LoopConfig(),
 ) -> EpisodeResult:
     """Run one episode from its start joints; stops on a small final move, a lost object, an
-    unreachable move (even backed off) or after ``config.max_steps`` steps."""
+    unreachable move (even backed off) or after ``config.max_steps`` steps. The episode's
+    perturbation is staged in ``scene`` (current image ``k`` rendered as step ``k``) and its
+    intrinsics error given to the controller, which otherwise gets the camera's ``K``."""
+    scene.stage(episode.perturbation)
+    K = scene.config.K.double().numpy()
+    intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
+    controller.set_intrinsics(
+        K if intrinsics is None else intrinsics.apply(K, scene.config.image_size)
+    )
     target = scene.render(np.asarray(episode.q_target))
     q = np.asarray(episode.q_start, dtype=np.float64)
-    current = scene.render(q)
+    current = scene.render(q, 0)
     points = transform_points(
         torch.from_numpy(scene.T_world_object), torch.from_numpy(asset.points)
     )
@@ -196,7 +211,16 @@ def run_episode(
 
     controller.reset()
     views, step_adds = [target, current], [add_of(current)]
-    status, stages, backoffs = "max_steps", "", 0
+    status, stages, backoffs, held = "max_steps", "", 0, 0
+
+    def look() -> View:
+        started = time.perf_counter()
+        view = scene.render(q, len(views) - 1)
+        timing["render"] += time.perf_counter() - started
+        views.append(view)
+        step_adds.append(add_of(view))
+        return view
+
     timing = {"render": 0.0, "estimate": 0.0, "coarse": 0.0, "ik": 0.0}
     for _ in range(config.max_steps):
         started = time.perf_counter()
@@ -204,8 +228,14 @@ def run_episode(
         elapsed = time.perf_counter() - started
         timing["estimate"] += elapsed
         if command is None:
-            status = "lost_object"
-            break
+            held += 1
+            if held > config.hold_steps:
+                status = "lost_object"
+                break
+            stages += "H"
+            current = look()
+            continue
+        held = 0
         stages += "F" if command.stage == "fine" else "C"
         timing["coarse"] += elapsed if command.stage == "coarse" else 0.0
         reached = solve(command)
@@ -225,11 +255,7 @@ def run_episode(
         )
         q, fraction = reached
         backoffs += fraction < 1
-        started = time.perf_counter()
-        current = scene.render(q)
-        timing["render"] += time.perf_counter() - started
-        views.append(current)
-        step_adds.append(add_of(current))
+        current = look()
         small = (
             float(translation[0]) < config.stop_translation_m
             and math.degrees(float(rotation[0])) < config.stop_rotation_deg
@@ -237,6 +263,8 @@ def run_episode(
         if command.final and small and fraction == 1:
             status = "converged"
             break
+    else:
+        status = "lost_object" if held else status
     final = torch.from_numpy(current.T_world_cam)[None]
     rotation, translation = pose_errors(final, goal)
     start = torch.from_numpy(views[1].T_world_cam)[None]
@@ -252,6 +280,7 @@ def run_episode(
         rotation_error_deg=math.degrees(float(rotation[0])),
         translation_error_m=float(translation[0]),
         baseline_deg=episode.baseline_deg,
+        perturbations=episode.kinds,
         start_add=step_adds[0],
         start_translation_m=float(pose_errors(start, goal)[1][0]),
         target_distance_m=float(np.linalg.norm(target.T_world_cam[:3, 3] - centre)),

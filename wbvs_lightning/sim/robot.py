@@ -15,12 +15,24 @@ import torch
 
 from ..geometry import intrinsics_from_fov, rotation_translation_to_transform
 from ..recipe import View
-from .assets import AssetError, ObjectAsset
+from .assets import AssetError, ObjectAsset, load_objects
 from .scene import (
+    PARKED,
     ensure_render_environment,
+    light_frame,
     opencv_to_sapien_pose,
     sapien_to_opencv_pose,
     take_picture,
+)
+from .world import (
+    SCENE_AMBIENT,
+    SCENE_DIRECTIONAL,
+    SCENE_LIGHT_DIRECTION,
+    LightChange,
+    Occluder,
+    Perturbation,
+    add_sensor_noise,
+    noise_rng,
 )
 
 PANDA_ENV_VAR = "WBVS_PANDA_URDF"
@@ -365,17 +377,22 @@ class RobotSceneConfig:
 
 class PandaScene:
     """SAPIEN scene: the Panda (kinematic, joints set directly), a table, one YCB object and a
-    camera mounted on ``panda_hand``. Built lazily, like ``ObjectRenderer``."""
+    camera mounted on ``panda_hand``; an episode's perturbation (``stage``) adds distractors,
+    an occluder, another light for the current images and sensor noise. Built lazily, like
+    ``ObjectRenderer``."""
 
     def __init__(
         self,
         asset: ObjectAsset,
         config: RobotSceneConfig = RobotSceneConfig(),
         urdf_path: str | os.PathLike | None = None,
+        asset_root: str | os.PathLike | None = None,
     ) -> None:
         self.asset = asset
         self.config = config
         self.urdf_path = panda_urdf_path(urdf_path)
+        self.asset_root = asset_root  # where distractors' meshes are found
+        self.perturbation: Perturbation | None = None
         self._scene = None
 
     @property
@@ -390,8 +407,11 @@ class PandaScene:
         import sapien
 
         scene = sapien.Scene()
-        scene.set_ambient_light([0.4, 0.4, 0.4])
-        scene.add_directional_light([0.3, 0.2, -1.0], [0.7, 0.7, 0.7])
+        self._light = scene.add_directional_light(SCENE_LIGHT_DIRECTION, [SCENE_DIRECTIONAL] * 3)
+        self._default_light_pose = self._light.entity.pose
+        scene.set_ambient_light([SCENE_AMBIENT] * 3)
+        self._distractors: dict[str, object] = {}  # object id -> entity, built once, parked
+        self._occluder = None
         loader = scene.create_urdf_loader()
         loader.fix_root_link = True
         self._robot = loader.load(str(self.urdf_path))
@@ -440,10 +460,104 @@ class PandaScene:
         """SAPIEN's ``T_world_hand`` of the current joints (to check the kinematics)."""
         return self._hand.entity_pose.to_transformation_matrix()
 
-    def render(self, q: np.ndarray) -> View:
-        """The wrist camera's view at joints ``q``: RGB, object mask, depth, OpenCV pose."""
+    def stage(self, perturbation: Perturbation | None) -> None:
+        """Set the scene for an episode: its distractors stand on the table (the last
+        episode's leave), its occluder is built; ``None``: the scene alone."""
+        import sapien
+
+        self.scene  # noqa: B018 - builds on first use
+        self.perturbation = perturbation
+        wanted = {} if perturbation is None else {d.object_id: d for d in perturbation.distractors}
+        missing = sorted(set(wanted) - set(self._distractors))
+        for asset in load_objects(missing, self.asset_root) if missing else []:
+            builder = self._scene.create_actor_builder()
+            builder.add_visual_from_file(str(asset.mesh_path))
+            self._distractors[asset.object_id] = builder.build_kinematic(name=asset.object_id)
+        for object_id, entity in self._distractors.items():
+            placed = wanted.get(object_id)
+            entity.set_pose(sapien.Pose(placed.transform()) if placed else _parked_pose())
+        if self._occluder is not None:
+            self._scene.remove_entity(self._occluder)
+            self._occluder = None
+        occluder = None if perturbation is None else perturbation.occluder
+        if occluder is not None:
+            self._occluder = _build_occluder(self._scene, occluder, self.config.fov_deg)
+
+    def render(self, q: np.ndarray, step: int | None = None) -> View:
+        """The wrist camera's view at joints ``q``: RGB, object mask, depth, OpenCV pose.
+        ``step`` ``None`` is the target image, under the scene's own light; ``k`` is current
+        image ``k`` (0: the start), under the staged light change and occluder. Sensor noise
+        (staged) goes on both."""
         self.set_joints(q)
+        perturbation = self.perturbation
+        light = None if perturbation is None or step is None else perturbation.light
+        self._set_light(light)
+        pose = sapien_to_opencv_pose(self._camera.get_global_pose())
+        if self._occluder is not None:
+            self._place_occluder(pose, step)
         self._scene.update_render()
         rgb, mask, depth, _ = take_picture(self._camera, self._object.per_scene_id)
-        pose = sapien_to_opencv_pose(self._camera.get_global_pose())
+        if perturbation is not None and perturbation.noise is not None:
+            image = 0 if step is None else step + 1
+            rgb, depth = add_sensor_noise(
+                rgb, depth, perturbation.noise, noise_rng(perturbation.seed, image)
+            )
         return View(rgb, mask, depth, pose.astype(np.float32))
+
+    def _set_light(self, light: LightChange | None) -> None:
+        import sapien
+
+        if light is None:
+            self._scene.set_ambient_light([SCENE_AMBIENT] * 3)
+            self._light.set_color([SCENE_DIRECTIONAL] * 3)
+            self._light.entity.set_pose(self._default_light_pose)
+            return
+        ambient, directional = light.colors()
+        self._scene.set_ambient_light(ambient.tolist())
+        self._light.set_color(directional.tolist())
+        self._light.entity.set_pose(sapien.Pose(light_frame(np.asarray(light.direction))))
+
+    def _place_occluder(self, T_world_cam: np.ndarray, step: int | None) -> None:
+        import sapien
+
+        occluder = self.perturbation.occluder
+        point = None if step is None else occluder.image_point(step)
+        if point is None:
+            self._occluder.set_pose(_parked_pose())
+            return
+        K = self.config.K.double().numpy()
+        pixel = np.array(
+            [point[0] * self.config.image_size, point[1] * self.config.image_size, 1.0]
+        )
+        in_camera = np.linalg.solve(K, pixel) * occluder.depth_m
+        c, s = math.cos(occluder.angle), math.sin(occluder.angle)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        matrix = np.eye(4)
+        matrix[:3, :3] = T_world_cam[:3, :3] @ turn
+        matrix[:3, 3] = T_world_cam[:3, :3] @ in_camera + T_world_cam[:3, 3]
+        self._occluder.set_pose(sapien.Pose(matrix))
+
+
+def _parked_pose():
+    import sapien
+
+    return sapien.Pose(PARKED)
+
+
+def _build_occluder(scene, occluder: Occluder, fov_deg: float):
+    """A kinematic entity of the occluder's shape and size (its thickness along the image's
+    axes; a capsule and a box are three and two times as long, along their x axis)."""
+    import sapien
+
+    size = occluder.size_m(fov_deg)
+    material = sapien.render.RenderMaterial(base_color=[*occluder.color, 1.0])
+    builder = scene.create_actor_builder()
+    if occluder.shape == "capsule":
+        builder.add_capsule_visual(radius=size / 2, half_length=size, material=material)
+    elif occluder.shape == "box":
+        builder.add_box_visual(half_size=[size, size / 2, size / 4], material=material)
+    else:
+        builder.add_sphere_visual(radius=size / 2, material=material)
+    entity = builder.build_kinematic(name="occluder")
+    entity.set_pose(_parked_pose())
+    return entity

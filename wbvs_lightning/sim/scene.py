@@ -21,7 +21,7 @@ from .assets import ObjectAsset
 
 # Columns: SAPIEN's camera axes (x forward, y left, z up) written in the OpenCV camera frame.
 ROTATION_CV_SAPIEN = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-_PARKED = [100.0, 100.0, -100.0]  # where unused objects and occluders wait, out of every view
+PARKED = [100.0, 100.0, -100.0]  # where unused objects and occluders wait, out of every view
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,18 @@ def _extent(size: float | tuple[float, ...]) -> float:
     if len(size) == 2:  # capsule
         return size[0] + size[1]
     return max(size)
+
+
+def light_frame(direction: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` pose of a directional light entity shining along ``direction`` (SAPIEN's
+    directional light shines along its entity's +x)."""
+    forward = np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    left = np.cross([0.0, 0.0, 1.0], forward)
+    left = left / max(np.linalg.norm(left), 1e-9)
+    up = np.cross(forward, left)
+    matrix = np.eye(4)
+    matrix[:3, :3] = np.stack([forward, left, up], -1)
+    return matrix
 
 
 def opencv_to_sapien_pose(T_world_cam: np.ndarray):
@@ -126,7 +138,7 @@ class ObjectRenderer:
             builder = scene.create_actor_builder()
             builder.add_visual_from_file(str(asset.mesh_path))
             entity = builder.build_kinematic(name=asset.object_id)
-            entity.set_pose(sapien.Pose(_PARKED))
+            entity.set_pose(sapien.Pose(PARKED))
             self._object_entities.append(entity)
         self._occluders = []
         for index, (kind, size_m) in enumerate(OCCLUDER_SHAPES):
@@ -141,7 +153,7 @@ class ObjectRenderer:
                     radius=size_m[0], half_length=size_m[1], material=material
                 )
             entity = builder.build_kinematic(name=f"occluder_{index}")
-            entity.set_pose(sapien.Pose(_PARKED))
+            entity.set_pose(sapien.Pose(PARKED))
             body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
             self._occluders.append((entity, body.render_shapes[0].material))
         self._scene = scene
@@ -169,7 +181,7 @@ class ObjectRenderer:
         scene = self.scene
         if self._active != object_index:
             if self._active is not None:
-                self._object_entities[self._active].set_pose(sapien.Pose(_PARKED))
+                self._object_entities[self._active].set_pose(sapien.Pose(PARKED))
             self._object_entities[object_index].set_pose(sapien.Pose())
             self._active = object_index
         light = self.draw_light(rng) if light is None else light
@@ -259,14 +271,7 @@ class ObjectRenderer:
 
         self._scene.set_ambient_light(light.ambient.tolist())
         self._light.set_color(light.color.tolist())
-        # a directional light shines along its entity's +x axis
-        forward = light.direction
-        left = np.cross([0.0, 0.0, 1.0], forward)
-        left = left / max(np.linalg.norm(left), 1e-9)
-        up = np.cross(forward, left)
-        matrix = np.eye(4)
-        matrix[:3, :3] = np.stack([forward, left, up], -1)
-        self._light.entity.set_pose(sapien.Pose(matrix))
+        self._light.entity.set_pose(sapien.Pose(light_frame(light.direction)))
 
     def _place_occluders(
         self, object_index: int, T_world_cam: np.ndarray, rng: np.random.Generator
@@ -288,7 +293,7 @@ class ObjectRenderer:
         right, down = T_world_cam[:3, 0].astype(np.float64), T_world_cam[:3, 1].astype(np.float64)
         for index, (entity, material) in enumerate(self._occluders):
             if index not in chosen:
-                entity.set_pose(sapien.Pose(_PARKED))
+                entity.set_pose(sapien.Pose(PARKED))
                 continue
             # on the line of sight, shifted sideways so that it covers part of the object
             along = rng.uniform(0.7, 0.92)

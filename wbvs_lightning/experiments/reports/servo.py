@@ -14,6 +14,7 @@ import pandas as pd
 
 from ...servo.loop import EpisodeResult
 from ...servo.metrics import cns_success, pcs, strict_success, vitvs_success
+from ...sim.world import PERTURBATION_KINDS
 from .tables import markdown_table
 
 CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
@@ -146,8 +147,46 @@ def summarise(rows: list[dict]) -> dict:
     return {
         "per_object": {o: _block([r for r in rows if r["object_id"] == o]) for o in objects},
         "per_band_deg": bands,
+        "per_perturbation": {
+            name: _block(chosen) for name, chosen in by_perturbation(rows).items()
+        },
         "overall": _block(rows),
     }
+
+
+def by_perturbation(rows: list[dict]) -> dict[str, list[dict]]:
+    """Episodes grouped by their perturbation kinds: ``none``, each kind alone, every other
+    set as recorded (``all``: every kind of the file together), then ``with <kind>``: every
+    episode that has the kind. Empty when no episode is perturbed (an ideal-scene file, or
+    rows from before the column)."""
+    names = [r.get("perturbations") or "none" for r in rows]
+    if all(name == "none" for name in names):
+        return {}
+
+    def order(name: str) -> tuple:
+        kinds = name.split("+")
+        indices = [PERTURBATION_KINDS.index(k) for k in kinds if k in PERTURBATION_KINDS]
+        return (name != "none", len(kinds), indices)
+
+    known = [
+        n
+        for n in dict.fromkeys(names)
+        if n == "none" or all(k in PERTURBATION_KINDS for k in n.split("+"))
+    ]
+    present = {k for n in known for k in n.split("+")} - {"none"}
+
+    def label(name: str) -> str:
+        return "all" if len(present) > 1 and set(name.split("+")) == present else name
+
+    groups = {
+        label(n): [r for r, m in zip(rows, names, strict=True) if m == n]
+        for n in sorted(known, key=order)
+    }
+    for kind in PERTURBATION_KINDS:
+        having = [r for r, m in zip(rows, names, strict=True) if kind in m.split("+")]
+        if having and len(having) != len(groups.get(kind, [])):
+            groups[f"with {kind}"] = having
+    return groups
 
 
 TABLE_COLUMNS = [
@@ -165,6 +204,7 @@ TABLE_COLUMNS = [
     ("steps", "{:.1f}", "steps_mean"),
     ("back-offs", "{}", "backoffs"),
     ("IK failed", "{}", "ik_failed"),
+    ("coarse step (ms)", "{:.0f}", "coarse_step_ms"),
 ]
 
 
@@ -198,6 +238,11 @@ def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
             f"Controller: {controller}",
             blocks_table({**summary["per_object"], "overall": overall}, "object").rstrip(),
             blocks_table(summary["per_band_deg"], "initial rotation (deg)").rstrip(),
+            *(
+                [blocks_table(summary["per_perturbation"], "perturbation").rstrip()]
+                if summary["per_perturbation"]
+                else []
+            ),
             timing,
         ]
     )

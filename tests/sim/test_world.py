@@ -1,0 +1,177 @@
+import math
+
+import numpy as np
+import pytest
+
+from wbvs_lightning.sim.assets import load_objects
+from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
+from wbvs_lightning.sim.world import (
+    PERTURBATION_KINDS,
+    DrawRanges,
+    IntrinsicsError,
+    LightChange,
+    Occluder,
+    Perturbation,
+    PerturbationError,
+    SensorNoise,
+    add_sensor_noise,
+    depth_edges,
+    draw_perturbation,
+    footprint,
+    kelvin_to_rgb,
+    noise_rng,
+)
+
+POSITION = (0.55, 0.0)
+# a view of the cracker box from above and in front, reachable
+Q_VIEW = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+RANGES = DrawRanges(distractors=(2, 3))  # the test pool has three objects besides the target
+
+
+@pytest.fixture(scope="module")
+def pool():
+    return load_objects(
+        ["003_cracker_box", "004_sugar_box", "007_tuna_fish_can", "008_pudding_box"]
+    )
+
+
+def test_colour_temperature_has_unit_luminance_warm_red_and_cool_blue():
+    luminance = np.array([0.2126, 0.7152, 0.0722])
+    for kelvin in (2700, 4000, 6500):
+        assert kelvin_to_rgb(kelvin) @ luminance == pytest.approx(1.0, abs=1e-9)
+    warm, white, cool = kelvin_to_rgb(2700), kelvin_to_rgb(6500), kelvin_to_rgb(12000)
+    assert warm[0] > warm[1] > warm[2]
+    assert np.abs(white - 1).max() < 0.1  # 6500 K is about the display white point
+    assert cool[2] > cool[0]
+
+
+def test_occluder_path_runs_from_start_to_end_over_its_steps():
+    occluder = Occluder("box", 0.15, 0.2, 2, 5, (0.0, 0.5), (1.0, 0.5), 0.0, (1, 0, 0))
+    assert occluder.image_point(1) is None and occluder.image_point(7) is None
+    assert occluder.image_point(2) == (0.0, 0.5) and occluder.image_point(6) == (1.0, 0.5)
+    assert occluder.image_point(4) == pytest.approx((0.5, 0.5))
+    # its thickness is 15 % of the image width at its depth
+    assert occluder.size_m(90.0) == pytest.approx(0.15 * 2 * 0.2, rel=1e-9)
+
+
+def test_intrinsics_error_scales_focal_lengths_and_shifts_the_centre():
+    K = np.array([[400.0, 0, 192], [0, 400.0, 192], [0, 0, 1]])
+    wrong = IntrinsicsError((1.05, 0.97), (0.01, -0.02)).apply(K, 384)
+    assert wrong[0, 0] == pytest.approx(420) and wrong[1, 1] == pytest.approx(388)
+    assert wrong[0, 2] == pytest.approx(192 + 3.84) and wrong[1, 2] == pytest.approx(192 - 7.68)
+    assert K[0, 0] == 400  # the camera's own K is left alone
+
+
+def test_sensor_noise_is_seeded_grows_with_distance_and_leaves_holes_at_depth_edges():
+    depth = np.full((64, 64), 0.5, np.float32)
+    depth[:, 32:] = 1.0  # an edge between column 31 and 32
+    rgb = np.full((64, 64, 3), 128, np.uint8)
+    noise = SensorNoise(rgb_sigma=4.0, depth_k=0.004, edge_hole_px=2, dropout=0.0)
+    a = add_sensor_noise(rgb, depth, noise, noise_rng(7, 3))
+    b = add_sensor_noise(rgb, depth, noise, noise_rng(7, 3))
+    c = add_sensor_noise(rgb, depth, noise, noise_rng(7, 4))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[1], c[1])
+    noisy_rgb, noisy_depth = a
+    assert 3.0 < (noisy_rgb.astype(float) - 128).std() < 5.0
+    assert (noisy_depth[:, 29:35] == 0).all()  # the edge and 2 px each side
+    assert (noisy_depth[:, :28] > 0).all() and (noisy_depth[:, 36:] > 0).all()
+    near, far = (noisy_depth[:, :28] - 0.5).std(), (noisy_depth[:, 36:] - 1.0).std()
+    assert near == pytest.approx(0.004 * 0.25, rel=0.1)
+    assert far == pytest.approx(0.004 * 1.0, rel=0.1)
+    assert depth_edges(np.full((8, 8), 0.5)).sum() == 0
+
+
+def test_a_perturbation_round_trips_through_json_and_bad_fields_are_named(pool):
+    rng = np.random.default_rng(3)
+    drawn = draw_perturbation(PERTURBATION_KINDS, rng, pool[0], POSITION, pool, RANGES)
+    assert drawn.kinds == PERTURBATION_KINDS
+    assert Perturbation.from_json(drawn.to_json(), "episode 0") == drawn
+    raw = drawn.to_json()
+    raw["light"]["intensity"] = -1.0
+    with pytest.raises(PerturbationError, match="episode 0: light needs intensity > 0"):
+        Perturbation.from_json(raw, "episode 0")
+    raw = drawn.to_json() | {"kinds": ["light"]}
+    with pytest.raises(PerturbationError, match="do not match"):
+        Perturbation.from_json(raw, "episode 0")
+    raw = drawn.to_json()
+    raw["noise"] = {"rgb_sigma": 2.0}
+    with pytest.raises(PerturbationError, match="episode 0: noise must be an object with"):
+        Perturbation.from_json(raw, "episode 0")
+
+
+def test_drawn_perturbations_are_seeded_and_within_their_ranges(pool):
+    first = draw_perturbation(
+        PERTURBATION_KINDS, np.random.default_rng(11), pool[0], POSITION, pool
+    )
+    again = draw_perturbation(
+        PERTURBATION_KINDS, np.random.default_rng(11), pool[0], POSITION, pool
+    )
+    assert first == again
+    for seed in range(8):
+        drawn = draw_perturbation(
+            PERTURBATION_KINDS, np.random.default_rng(seed), pool[0], POSITION, pool, RANGES
+        )
+        assert 0.3 <= drawn.light.intensity <= 2.0 and 2700 <= drawn.light.kelvin <= 6500
+        assert drawn.light.direction[2] < 0  # shines down
+        assert 0.10 <= drawn.occluder.width_fraction <= 0.18
+        assert 2 <= len(drawn.distractors) <= 3  # the pool has three others
+        assert all(0.02 <= abs(s - 1) <= 0.05 for s in drawn.intrinsics.focal_scale)
+        circles = [footprint(pool[0])]
+        circles[0] = (circles[0][0] + np.asarray(POSITION), circles[0][1])
+        for distractor in drawn.distractors:
+            asset = next(a for a in pool if a.object_id == distractor.object_id)
+            assert asset is not pool[0]
+            centre, radius = footprint(asset)
+            circles.append((distractor.transform()[:2, :2] @ centre + distractor.position, radius))
+        for i, (c, r) in enumerate(circles[1:], 1):
+            for c2, r2 in circles[1:i]:
+                assert np.linalg.norm(c - c2) >= r + r2 - 0.01 - 1e-9  # no two overlap
+            gap = np.linalg.norm(c - circles[0][0]) - r - circles[0][1]
+            assert gap >= -0.01 - 1e-9  # standing around the target, touching at most
+
+
+def test_a_staged_perturbation_renders_the_same_images_twice(pool):
+    perturbation = draw_perturbation(
+        PERTURBATION_KINDS, np.random.default_rng(5), pool[0], POSITION, pool, RANGES
+    )
+    perturbation = Perturbation(
+        perturbation.seed,
+        light=perturbation.light,
+        distractors=perturbation.distractors,
+        occluder=Occluder("sphere", 0.18, 0.15, 1, 1, (0.5, 0.5), (0.5, 0.5), 0.0, (0, 0, 1)),
+        noise=perturbation.noise,
+    )
+    scene = PandaScene(pool[0], RobotSceneConfig(image_size=96))
+
+    def images():
+        scene.stage(perturbation)
+        return [scene.render(Q_VIEW, step) for step in (None, 0, 1)]
+
+    first, second = images(), images()
+    for a, b in zip(first, second, strict=True):
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+    target, start, occluded = first
+    assert not np.array_equal(target.rgb, start.rgb)  # another light and noise image
+    assert np.array_equal(target.mask, start.mask)  # the occluder is out at step 0
+    centre = (slice(44, 52), slice(44, 52))  # inside the 17 px disc about the image centre
+    assert occluded.mask.sum() < start.mask.sum() and not occluded.mask[centre].any()
+    assert (occluded.depth[centre][occluded.depth[centre] > 0] < 0.2).all()
+    scene.stage(None)
+    clean = scene.render(Q_VIEW)
+    assert not np.array_equal(clean.rgb, target.rgb)  # the distractors and the noise are gone
+
+
+def test_the_light_change_keeps_the_target_image_and_changes_the_current_ones(pool):
+    scene = PandaScene(pool[0], RobotSceneConfig(image_size=64))
+    scene.stage(None)
+    clean = scene.render(Q_VIEW, 0)
+    dim = LightChange(0.3, 2700.0, (0.0, 0.0, -1.0))
+    scene.stage(Perturbation(0, light=dim))
+    target, current = scene.render(Q_VIEW), scene.render(Q_VIEW, 0)
+    assert np.array_equal(target.rgb, clean.rgb)
+    inside = clean.mask
+    assert current.rgb[inside].mean() < 0.8 * clean.rgb[inside].mean()  # 0.3x, after gamma
+    red, blue = current.rgb[inside][:, 0].mean(), current.rgb[inside][:, 2].mean()
+    assert red / blue > clean.rgb[inside][:, 0].mean() / clean.rgb[inside][:, 2].mean()
+    assert math.isclose(float(np.linalg.norm(dim.direction)), 1.0)

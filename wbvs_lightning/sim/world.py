@@ -1,0 +1,504 @@
+"""What an episode may change in the servo scene besides its poses: the current images' light,
+distractor objects on the table, an occluder crossing the current views, sensor noise, and an
+error in the controller's intrinsics. Every value is drawn once, when the episode is made, and
+stored in the episodes file, so a file replays exactly; the noise images are drawn from the
+episode's ``seed`` and the image's index (``noise_rng``). No SAPIEN here: ``robot.PandaScene``
+stages a ``Perturbation``.
+
+Frames: positions are metres in the world (= robot base) frame, table top at z = 0; image
+points are normalised ``(u, v)`` in ``[0, 1]`` of the image width and height (OpenCV axes: u
+right, v down).
+"""
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from .assets import ObjectAsset
+
+PERTURBATION_KINDS = ("light", "distractors", "occluder", "noise", "intrinsics")
+OCCLUDER_KINDS = ("capsule", "box", "sphere")
+# the servo scene's own light, which every target image keeps
+SCENE_AMBIENT = 0.4
+SCENE_DIRECTIONAL = 0.7
+SCENE_LIGHT_DIRECTION = (0.3, 0.2, -1.0)
+TABLE_X, TABLE_Y = (-0.1, 1.1), (-0.8, 0.8)  # the table top's extent, world frame
+ROBOT_CLEARANCE_X = 0.25  # nothing stands nearer the robot's base than this
+
+
+class PerturbationError(ValueError):
+    """A perturbation that cannot be staged or was stored wrong: the message names the field."""
+
+
+def kelvin_to_rgb(kelvin: float) -> np.ndarray:
+    """``(3,)`` linear RGB of a black body at ``kelvin`` (1000-40000 K; Tanner Helland's fit of
+    the CIE data), scaled to unit luminance (Rec. 709 weights), so that colour and intensity
+    stay apart."""
+    t = float(np.clip(kelvin, 1000.0, 40000.0)) / 100.0
+    red = 255.0 if t <= 66 else 329.698727446 * (t - 60) ** -0.1332047592
+    green = (
+        99.4708025861 * math.log(t) - 161.1195681661
+        if t <= 66
+        else 288.1221695283 * (t - 60) ** -0.0755148492
+    )
+    blue = (
+        255.0
+        if t >= 66
+        else (0.0 if t <= 19 else 138.5177312231 * math.log(t - 10) - 305.0447927307)
+    )
+    srgb = np.clip(np.array([red, green, blue]) / 255.0, 0.0, 1.0)
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    return linear / float(linear @ np.array([0.2126, 0.7152, 0.0722]))
+
+
+@dataclass(frozen=True)
+class LightChange:
+    """The current images' light: the scene's ambient and directional light times
+    ``intensity``, coloured as a black body at ``kelvin``, the directional light shining along
+    ``direction`` (world frame, unit, pointing down)."""
+
+    intensity: float
+    kelvin: float
+    direction: tuple[float, float, float]
+
+    def colors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ambient and directional RGB."""
+        rgb = self.intensity * kelvin_to_rgb(self.kelvin)
+        return SCENE_AMBIENT * rgb, SCENE_DIRECTIONAL * rgb
+
+
+@dataclass(frozen=True)
+class Distractor:
+    """Another object standing on the table: its frame at ``position`` (x, y), turned by
+    ``yaw`` (rad) about the vertical."""
+
+    object_id: str
+    position: tuple[float, float]
+    yaw: float
+
+    def transform(self) -> np.ndarray:
+        """``T_world_object`` ``(4, 4)``."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        matrix = np.eye(4)
+        matrix[:2, :2] = [[c, -s], [s, c]]
+        matrix[:2, 3] = self.position
+        return matrix
+
+
+@dataclass(frozen=True)
+class Occluder:
+    """A shape ``depth_m`` in front of the camera that crosses the current views from image
+    point ``start`` to ``end`` over ``steps`` images, the first being current image
+    ``first_step`` (0: the start image). Its thickness covers ``width_fraction`` of the
+    image width; ``angle`` (rad) turns its long axis in the image."""
+
+    shape: str
+    width_fraction: float
+    depth_m: float
+    first_step: int
+    steps: int
+    start: tuple[float, float]
+    end: tuple[float, float]
+    angle: float
+    color: tuple[float, float, float]
+
+    def image_point(self, step: int) -> tuple[float, float] | None:
+        """Where it is in current image ``step``, or ``None`` when it is out of the episode."""
+        if not self.first_step <= step < self.first_step + self.steps:
+            return None
+        t = (step - self.first_step) / max(self.steps - 1, 1)
+        return tuple(float(a + t * (b - a)) for a, b in zip(self.start, self.end, strict=True))
+
+    def size_m(self, fov_deg: float) -> float:
+        """Its thickness in metres: ``width_fraction`` of the image width at ``depth_m``."""
+        return self.width_fraction * 2 * self.depth_m * math.tan(math.radians(fov_deg) / 2)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """An RGB-D camera's noise: Gaussian RGB noise of ``rgb_sigma`` grey levels; depth noise of
+    standard deviation ``depth_k * z**2`` (a structured-light camera's); no depth within
+    ``edge_hole_px`` px of a depth edge (a jump of over ``EDGE_JUMP_M``) and at a random
+    ``dropout`` share of the pixels."""
+
+    rgb_sigma: float
+    depth_k: float
+    edge_hole_px: int
+    dropout: float
+
+
+EDGE_JUMP_M = 0.02
+
+
+@dataclass(frozen=True)
+class IntrinsicsError:
+    """The controller's ``K`` against the camera's: focal lengths times ``focal_scale`` (x, y)
+    and the principal point moved by ``center_shift`` (fractions of the image width, height)."""
+
+    focal_scale: tuple[float, float]
+    center_shift: tuple[float, float]
+
+    def apply(self, K: np.ndarray, image_size: int) -> np.ndarray:
+        wrong = np.array(K, dtype=np.float64, copy=True)
+        wrong[0, 0] *= self.focal_scale[0]
+        wrong[1, 1] *= self.focal_scale[1]
+        wrong[:2, 2] += np.asarray(self.center_shift) * image_size
+        return wrong
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """What an episode changes; ``None`` / empty: that kind is absent. ``seed`` draws the
+    noise images."""
+
+    seed: int
+    light: LightChange | None = None
+    distractors: tuple[Distractor, ...] = ()
+    occluder: Occluder | None = None
+    noise: SensorNoise | None = None
+    intrinsics: IntrinsicsError | None = None
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """The kinds present, in ``PERTURBATION_KINDS`` order."""
+        return tuple(kind for kind in PERTURBATION_KINDS if getattr(self, kind))
+
+    def to_json(self) -> dict:
+        """JSON-ready: lists for tuples, ``kinds`` first."""
+
+        def listed(value):
+            if isinstance(value, dict):
+                return {k: listed(v) for k, v in value.items()}
+            return [listed(v) for v in value] if isinstance(value, tuple | list) else value
+
+        return {"kinds": list(self.kinds), **listed(asdict(self))}
+
+    @classmethod
+    def from_json(cls, raw, where: str) -> "Perturbation":
+        """Read what ``to_json`` wrote; ``PerturbationError`` naming the bad field."""
+        if not isinstance(raw, dict):
+            raise PerturbationError(f"{where}: 'perturbation' must be an object")
+        known = {f.name for f in fields(cls)} | {"kinds"}
+        if unknown := sorted(set(raw) - known):
+            raise PerturbationError(f"{where}: unknown perturbation key(s) {unknown}")
+        seed = raw.get("seed")
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise PerturbationError(f"{where}: perturbation.seed must be an integer")
+        parts = {
+            "light": LightChange,
+            "occluder": Occluder,
+            "noise": SensorNoise,
+            "intrinsics": IntrinsicsError,
+        }
+        values = {
+            name: None if raw.get(name) is None else _build(kind, raw[name], f"{where}: {name}")
+            for name, kind in parts.items()
+        }
+        if not isinstance(raw.get("distractors", []), list):
+            raise PerturbationError(f"{where}: distractors must be a list")
+        distractors = tuple(
+            _build(Distractor, d, f"{where}: distractor {i}")
+            for i, d in enumerate(raw.get("distractors", []))
+        )
+        perturbation = cls(seed=seed, distractors=distractors, **values)
+        check_perturbation(perturbation, where)
+        if "kinds" in raw and list(raw["kinds"]) != list(perturbation.kinds):
+            raise PerturbationError(
+                f"{where}: perturbation.kinds {raw['kinds']} do not match its fields "
+                f"{list(perturbation.kinds)}"
+            )
+        return perturbation
+
+
+def _build(kind, raw, where: str):
+    """A frozen dataclass from a JSON object, lists as tuples, numbers checked finite."""
+    names = {f.name for f in fields(kind)}
+    if not isinstance(raw, dict) or set(raw) != names:
+        raise PerturbationError(f"{where} must be an object with the keys {sorted(names)}")
+
+    def tupled(value):
+        return tuple(tupled(v) for v in value) if isinstance(value, list) else value
+
+    values = {k: tupled(v) for k, v in raw.items()}
+    for key, value in values.items():
+        numbers = np.asarray(value if key not in ("object_id", "shape") else 0, dtype=object)
+        try:
+            finite = np.isfinite(numbers.astype(np.float64)).all()
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            raise PerturbationError(f"{where}: {key}={value!r} must be finite numbers")
+    return kind(**values)
+
+
+def check_perturbation(perturbation: Perturbation, where: str = "perturbation") -> None:
+    """``PerturbationError`` for values no scene can stage."""
+    light, occluder = perturbation.light, perturbation.occluder
+    noise, intrinsics = perturbation.noise, perturbation.intrinsics
+    problems = []
+    if light is not None:
+        if not (
+            light.intensity > 0 and 1000 <= light.kelvin <= 40000 and len(light.direction) == 3
+        ):
+            problems.append("light needs intensity > 0, kelvin in 1000..40000, a 3D direction")
+        elif np.linalg.norm(light.direction) < 1e-6:
+            problems.append("light.direction must not be zero")
+    if occluder is not None and not (
+        occluder.shape in OCCLUDER_KINDS
+        and 0 < occluder.width_fraction < 1
+        and occluder.depth_m > 0.02
+        and occluder.first_step >= 0
+        and occluder.steps >= 1
+        and len(occluder.start) == len(occluder.end) == 2
+        and len(occluder.color) == 3
+    ):
+        problems.append(
+            f"occluder needs shape in {OCCLUDER_KINDS}, 0 < width_fraction < 1, depth_m > "
+            "0.02, first_step >= 0, steps >= 1, 2D start and end, an RGB color"
+        )
+    if noise is not None and not (
+        noise.rgb_sigma >= 0
+        and noise.depth_k >= 0
+        and noise.edge_hole_px >= 0
+        and 0 <= noise.dropout < 1
+    ):
+        problems.append("noise needs rgb_sigma, depth_k, edge_hole_px >= 0 and 0 <= dropout < 1")
+    if intrinsics is not None and not (
+        len(intrinsics.focal_scale) == len(intrinsics.center_shift) == 2
+        and min(intrinsics.focal_scale) > 0
+    ):
+        problems.append("intrinsics needs two positive focal_scale values and two center_shift")
+    if any(len(d.position) != 2 for d in perturbation.distractors):
+        problems.append("a distractor's position must be (x, y)")
+    if problems:
+        raise PerturbationError(f"{where}: " + "; ".join(problems))
+
+
+def noise_rng(seed: int, image: int) -> np.random.Generator:
+    """The noise of image ``image`` of an episode: 0 the target image, ``k + 1`` current image
+    ``k``."""
+    return np.random.default_rng([seed, image, 0x5E45])
+
+
+def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
+    grown = mask.copy()
+    for _ in range(radius):
+        step = grown.copy()
+        step[1:] |= grown[:-1]
+        step[:-1] |= grown[1:]
+        step[:, 1:] |= grown[:, :-1]
+        step[:, :-1] |= grown[:, 1:]
+        grown = step
+    return grown
+
+
+def depth_edges(depth: np.ndarray, jump_m: float = EDGE_JUMP_M) -> np.ndarray:
+    """``(H, W)`` bool: pixels next to a depth jump of over ``jump_m`` (or to no depth)."""
+    padded = np.pad(depth, 1, mode="edge")
+    edges = np.zeros(depth.shape, dtype=bool)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        shifted = padded[1 + dy : 1 + dy + depth.shape[0], 1 + dx : 1 + dx + depth.shape[1]]
+        other = padded[1 - dy : 1 - dy + depth.shape[0], 1 - dx : 1 - dx + depth.shape[1]]
+        edges |= (np.abs(shifted - depth) > jump_m) | (np.abs(other - depth) > jump_m)
+    return edges
+
+
+def add_sensor_noise(
+    rgb: np.ndarray, depth: np.ndarray, noise: SensorNoise, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noisy copies of a uint8 RGB ``(H, W, 3)`` and a depth image ``(H, W)`` (metres, 0: none)."""
+    gaussian = rng.standard_normal(rgb.shape, dtype=np.float32)
+    noisy_rgb = np.clip(rgb + (noise.rgb_sigma * gaussian + 0.5), 0, 255).astype(np.uint8)
+    valid = depth > 0
+    scale = np.float32(noise.depth_k) * depth * depth
+    noisy_depth = depth + rng.standard_normal(depth.shape, dtype=np.float32) * scale
+    holes = _dilate(depth_edges(depth), noise.edge_hole_px) if noise.edge_hole_px else 0
+    holes = holes | (rng.random(depth.shape) < noise.dropout)
+    return noisy_rgb, np.where(valid & ~holes, noisy_depth, 0.0).astype(np.float32)
+
+
+# -- drawing ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DrawRanges:
+    """The ranges every kind is drawn from (vsbench-style suites: light 0.3-2x at 2700-6500 K,
+    2-5 distractors, an occluder of 10-18 % of the image width)."""
+
+    intensity: tuple[float, float] = (0.3, 2.0)
+    kelvin: tuple[float, float] = (2700.0, 6500.0)
+    light_elevation_deg: tuple[float, float] = (20.0, 80.0)
+    distractors: tuple[int, int] = (2, 5)
+    distractor_gap_m: tuple[float, float] = (-0.01, 0.10)  # between footprints; <= 0 touches
+    occluder_width: tuple[float, float] = (0.10, 0.18)
+    occluder_depth_m: tuple[float, float] = (0.12, 0.25)
+    occluder_first_step: tuple[int, int] = (1, 6)
+    occluder_steps: tuple[int, int] = (3, 8)
+    rgb_sigma: tuple[float, float] = (2.0, 6.0)
+    depth_k: tuple[float, float] = (0.002, 0.006)
+    edge_hole_px: tuple[int, int] = (1, 3)
+    dropout: tuple[float, float] = (0.002, 0.01)
+    focal_error: tuple[float, float] = (0.02, 0.05)
+    center_shift: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, tuple) and not value[0] <= value[1]:
+                raise ValueError(f"{f.name}={value} must be (low, high) with low <= high")
+        low, high = self.distractors
+        if low < 0:
+            raise ValueError(f"distractors={self.distractors} must be counts >= 0")
+
+
+DEFAULT_RANGES = DrawRanges()
+
+
+def footprint(asset: ObjectAsset) -> tuple[np.ndarray, float]:
+    """The object's centre on the table ``(2,)`` in its frame, and the radius of the circle
+    about it that holds its vertices seen from above."""
+    points = asset.points[:, :2]
+    centre = asset.center[:2].astype(np.float64)
+    return centre, float(np.linalg.norm(points - centre, axis=1).max())
+
+
+def draw_light(rng: np.random.Generator, ranges: DrawRanges = DEFAULT_RANGES) -> LightChange:
+    """Another light than the scene's: intensity, colour temperature, and a direction at least
+    20 deg from the scene light's."""
+    default = -np.asarray(SCENE_LIGHT_DIRECTION) / np.linalg.norm(SCENE_LIGHT_DIRECTION)
+    while True:
+        azimuth = rng.uniform(0, 2 * math.pi)
+        elevation = math.radians(rng.uniform(*ranges.light_elevation_deg))
+        towards = np.array(
+            [
+                math.cos(elevation) * math.cos(azimuth),
+                math.cos(elevation) * math.sin(azimuth),
+                math.sin(elevation),
+            ]
+        )
+        if math.degrees(math.acos(float(np.clip(towards @ default, -1, 1)))) >= 20:
+            break
+    return LightChange(
+        intensity=float(math.exp(rng.uniform(*np.log(ranges.intensity)))),
+        kelvin=float(rng.uniform(*ranges.kelvin)),
+        direction=tuple(float(v) for v in -towards),
+    )
+
+
+def draw_distractors(
+    target: ObjectAsset,
+    target_position: tuple[float, float],
+    pool: list[ObjectAsset],
+    rng: np.random.Generator,
+    count: int,
+    ranges: DrawRanges = DEFAULT_RANGES,
+    tries: int = 200,
+) -> tuple[Distractor, ...]:
+    """``count`` of the ``pool`` objects (not the target) standing around the target, each
+    ``distractor_gap_m`` from its footprint (wider where the table is crowded), none
+    overlapping another, all on the table."""
+    others = [a for a in pool if a.object_id != target.object_id]
+    if count > len(others):
+        raise PerturbationError(
+            f"{count} distractors asked for {target.object_id}, but the pool has {len(others)} "
+            "other objects"
+        )
+    centre, radius = footprint(target)
+    target_centre = np.asarray(target_position, np.float64) + centre
+    placed: list[tuple[np.ndarray, float]] = [(target_centre, radius)]
+    chosen = rng.choice(len(others), size=count, replace=False)
+    distractors = []
+    for index in chosen:
+        asset = others[int(index)]
+        own_centre, own_radius = footprint(asset)
+        for attempt in range(tries):
+            azimuth, yaw = rng.uniform(0, 2 * math.pi, size=2)
+            low, high = ranges.distractor_gap_m
+            # a crowded table spreads out: the widest gap grows by 1 cm every 10 tries
+            reach = radius + own_radius + rng.uniform(low, high + 0.001 * attempt)
+            point = target_centre + reach * np.array([math.cos(azimuth), math.sin(azimuth)])
+            free = all(np.linalg.norm(point - c) >= r + own_radius - 0.01 for c, r in placed[1:])
+            on_table = (
+                max(TABLE_X[0], ROBOT_CLEARANCE_X) + own_radius
+                <= point[0]
+                <= TABLE_X[1] - own_radius
+                and TABLE_Y[0] + own_radius <= point[1] <= TABLE_Y[1] - own_radius
+            )
+            if free and on_table:
+                break
+        else:
+            raise PerturbationError(
+                f"no free place on the table for {asset.object_id} beside {target.object_id} "
+                f"in {tries} tries: ask for fewer distractors"
+            )
+        c, s = math.cos(yaw), math.sin(yaw)
+        origin = point - np.array([[c, -s], [s, c]]) @ own_centre
+        placed.append((point, own_radius))
+        distractors.append(
+            Distractor(asset.object_id, (float(origin[0]), float(origin[1])), float(yaw))
+        )
+    return tuple(distractors)
+
+
+def draw_occluder(rng: np.random.Generator, ranges: DrawRanges = DEFAULT_RANGES) -> Occluder:
+    """A shape that crosses the image near its centre, along a random line."""
+    centre = 0.5 + rng.uniform(-0.1, 0.1, size=2)
+    heading = rng.uniform(0, 2 * math.pi)
+    along = 0.55 * np.array([math.cos(heading), math.sin(heading)])
+    return Occluder(
+        shape=str(rng.choice(OCCLUDER_KINDS)),
+        width_fraction=float(rng.uniform(*ranges.occluder_width)),
+        depth_m=float(rng.uniform(*ranges.occluder_depth_m)),
+        first_step=int(
+            rng.integers(ranges.occluder_first_step[0], ranges.occluder_first_step[1] + 1)
+        ),
+        steps=int(rng.integers(ranges.occluder_steps[0], ranges.occluder_steps[1] + 1)),
+        start=tuple(float(v) for v in centre - along),
+        end=tuple(float(v) for v in centre + along),
+        angle=float(rng.uniform(0, math.pi)),
+        color=tuple(float(v) for v in rng.uniform(0.05, 0.95, size=3)),
+    )
+
+
+def draw_noise(rng: np.random.Generator, ranges: DrawRanges = DEFAULT_RANGES) -> SensorNoise:
+    return SensorNoise(
+        rgb_sigma=float(rng.uniform(*ranges.rgb_sigma)),
+        depth_k=float(rng.uniform(*ranges.depth_k)),
+        edge_hole_px=int(rng.integers(ranges.edge_hole_px[0], ranges.edge_hole_px[1] + 1)),
+        dropout=float(rng.uniform(*ranges.dropout)),
+    )
+
+
+def draw_intrinsics(
+    rng: np.random.Generator, ranges: DrawRanges = DEFAULT_RANGES
+) -> IntrinsicsError:
+    scale = 1 + rng.choice([-1.0, 1.0], size=2) * rng.uniform(*ranges.focal_error, size=2)
+    shift = rng.uniform(-ranges.center_shift, ranges.center_shift, size=2)
+    return IntrinsicsError(
+        focal_scale=tuple(float(v) for v in scale), center_shift=tuple(float(v) for v in shift)
+    )
+
+
+def draw_perturbation(
+    kinds: tuple[str, ...],
+    rng: np.random.Generator,
+    target: ObjectAsset,
+    target_position: tuple[float, float],
+    pool: list[ObjectAsset],
+    ranges: DrawRanges = DEFAULT_RANGES,
+) -> Perturbation:
+    """One episode's ``kinds``, each drawn from ``ranges``; distractors come from ``pool`` and
+    stand around ``target`` (its frame at ``target_position``)."""
+    if unknown := sorted(set(kinds) - set(PERTURBATION_KINDS)):
+        raise PerturbationError(f"unknown perturbation kind(s) {unknown}: use {PERTURBATION_KINDS}")
+    seed = int(rng.integers(2**31))
+    count = int(rng.integers(ranges.distractors[0], ranges.distractors[1] + 1))
+    return Perturbation(
+        seed=seed,
+        light=draw_light(rng, ranges) if "light" in kinds else None,
+        distractors=draw_distractors(target, target_position, pool, rng, count, ranges)
+        if "distractors" in kinds
+        else (),
+        occluder=draw_occluder(rng, ranges) if "occluder" in kinds else None,
+        noise=draw_noise(rng, ranges) if "noise" in kinds else None,
+        intrinsics=draw_intrinsics(rng, ranges) if "intrinsics" in kinds else None,
+    )
