@@ -360,7 +360,7 @@ CASES = {
             "12",
             "12",
         ],
-        "12 distractors asked for",
+        "--distractors 12 12: the asset root holds 10 objects, so an episode can have 9",
     ),
     "make-episodes from a perturbed base": (
         [

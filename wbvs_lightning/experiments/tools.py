@@ -233,6 +233,15 @@ def make_episodes(
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
     check_writable(out.parent, "--out's folder")
+    pool = []
+    if kinds:
+        pool = load_objects(available_objects(resolve_asset_root(asset_root)), asset_root)
+        if "distractors" in kinds and ranges.distractors[1] > len(pool) - 1:
+            raise ValueError(
+                f"--distractors {ranges.distractors[0]} {ranges.distractors[1]}: the asset "
+                f"root holds {len(pool)} objects, so an episode can have {len(pool) - 1} "
+                "distractors at most"
+            )
     if base is not None:
         made, scene = load_episodes(base, None)
         if any(e.perturbation is not None for e in made):
@@ -256,7 +265,6 @@ def make_episodes(
             protocol=protocol,
         )
     if kinds:
-        pool = load_objects(available_objects(resolve_asset_root(asset_root)), asset_root)
         by_id = {asset.object_id: asset for asset in [*assets, *pool]}
         made = perturb_episodes(made, kinds, by_id, pool, scene, seed, ranges, asset_root)
     save_episodes(out, made, scene)

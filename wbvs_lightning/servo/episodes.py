@@ -70,7 +70,7 @@ class Episode:
     @property
     def kinds(self) -> str:
         """Its perturbation kinds joined by ``+``, or ``none``."""
-        return "+".join(self.perturbation.kinds) if self.perturbation else "none"
+        return "+".join(self.perturbation.kinds if self.perturbation else ()) or "none"
 
     @property
     def baseline_deg(self) -> float:
