@@ -241,10 +241,12 @@ def _visible(scene: PandaScene, q: list[float], perturbation: Perturbation | Non
     return int(scene.render(np.asarray(q)).mask.sum())
 
 
-def _camera_clear(episode: Episode, perturbation: Perturbation, pool: dict) -> bool:
+def _camera_clear(
+    episode: Episode, perturbation: Perturbation, assets: dict[str, ObjectAsset]
+) -> bool:
     """Neither camera stands inside a distractor's footprint below its top (plus 2 cm)."""
     for distractor in perturbation.distractors:
-        asset = pool[distractor.object_id]
+        asset = assets[distractor.object_id]
         centre, radius = footprint(asset)
         where = distractor.transform()[:2, :2] @ centre + np.asarray(distractor.position)
         top = float(asset.points[:, 2].max())
@@ -269,12 +271,12 @@ def perturb_episodes(
     drawn from ``ranges`` by one stream of ``seed`` (the poses are untouched, so a file and its
     perturbed twin of one seed pair up episode by episode). Distractors are redrawn until the
     target object stays ``MIN_TARGET_VISIBLE`` visible in the target image and
-    ``MIN_START_VISIBLE`` in the start image, and no camera stands inside one."""
+    ``MIN_START_VISIBLE`` in the start image, and no camera stands inside one. ``assets``:
+    every object by id, the episodes' and the ``pool``'s (the distractors' candidates)."""
     sets = kind_sets(kinds)
     if not sets:
         return episodes
     rng = np.random.default_rng([seed, 0x9E27])
-    by_id = {asset.object_id: asset for asset in pool}
     scenes: dict[str, PandaScene] = {}
     perturbed = []
     for index, episode in enumerate(tqdm(episodes, desc="perturbations", disable=None)):
@@ -297,7 +299,7 @@ def perturb_episodes(
             if not perturbation.distractors:
                 break
             standing = Perturbation(perturbation.seed, distractors=perturbation.distractors)
-            if not _camera_clear(episode, standing, by_id):
+            if not _camera_clear(episode, standing, assets):
                 continue
             shares = {
                 key: _visible(scene_of, getattr(episode, f"q_{key}"), standing) / max(alone[key], 1)
@@ -424,6 +426,13 @@ def load_episodes(
     scene = _scene_config(content.get("scene", {}), path)
     if not isinstance(content.get("episodes", []), list):
         raise EpisodeError(f"{path}: 'episodes' must be a list of episodes")
+
+    def unknown(object_ids: list[str]) -> list[str]:
+        """The ids neither in ``known_objects`` (when given) nor a mesh file's path."""
+        if known_objects is None:
+            return []
+        return [o for o in object_ids if o not in known_objects and not is_mesh_path(o)]
+
     episodes, seen = [], set()
     for index, raw in enumerate(content.get("episodes", [])):
         if not isinstance(raw, dict):
@@ -444,11 +453,7 @@ def load_episodes(
         } - set(raw)
         if missing:
             raise EpisodeError(f"{where}: missing {sorted(missing)}")
-        if (
-            known_objects is not None
-            and raw["object_id"] not in known_objects
-            and not is_mesh_path(raw["object_id"])
-        ):
+        if unknown([raw["object_id"]]):
             raise EpisodeError(
                 f"{where}: unknown object {raw['object_id']!r}; known: {known_objects}"
             )
@@ -465,13 +470,7 @@ def load_episodes(
                 perturbation = Perturbation.from_json(raw["perturbation"], where)
             except PerturbationError as error:
                 raise EpisodeError(str(error)) from None
-            if known_objects is not None and (
-                strange := [
-                    d.object_id
-                    for d in perturbation.distractors
-                    if d.object_id not in known_objects and not is_mesh_path(d.object_id)
-                ]
-            ):
+            if strange := unknown([d.object_id for d in perturbation.distractors]):
                 raise EpisodeError(
                     f"{where}: unknown distractor(s) {strange}; known: {known_objects}"
                 )
