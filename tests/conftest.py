@@ -30,3 +30,11 @@ def rendered_views(renderer):
         (i % len(renderer.objects), renderer.sample_view(i % len(renderer.objects), rng))
         for i in range(9)
     ]
+
+
+@pytest.fixture(scope="session")
+def segmenter_checkpoint(tmp_path_factory):
+    """A tiny segmenter of the cracker box and the gelatin box (``tests/segmenter.py``)."""
+    from tests.segmenter import fit_segmenter
+
+    return fit_segmenter(tmp_path_factory.mktemp("segmenter"))

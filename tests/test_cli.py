@@ -19,7 +19,10 @@ from wbvs_lightning.recipe import InputRecipe
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
 TINY = str(ROOT / "tests" / "fixtures" / "tiny.yaml")
-SWEEPS = sorted(p for p in (ROOT / "sweeps").glob("*.yaml") if p.name != "centering.yaml")
+# every config that overrides the main job (segment.yaml stands alone: another model and data)
+SWEEPS = sorted(
+    p for p in (ROOT / "sweeps").glob("*.yaml") if p.name not in ("centering.yaml", "segment.yaml")
+)
 
 
 def run_args(tmp_path: Path) -> list[str]:
@@ -44,6 +47,27 @@ def test_every_sweep_instantiates(sweep, tmp_path):
             "# python -m wbvs_lightning sweep",
         )
     )
+
+
+def test_the_segmenter_config_trains_on_its_own_and_links_its_classes(tmp_path):
+    """``fit -c sweeps/segment.yaml`` builds the segmenter, not the pose model; its classes and
+    input size come from the data."""
+    from wbvs_lightning.data.segmentation import SegmentationDataModule
+    from wbvs_lightning.models import SegmentationModule
+
+    segment = ROOT / "sweeps" / "segment.yaml"
+    assert segment.read_text().startswith("# python -m wbvs_lightning fit -c sweeps/segment.yaml")
+    cli = lightning_cli(["-c", str(segment), *run_args(tmp_path)], run=False)
+    assert isinstance(cli.model, SegmentationModule)
+    assert isinstance(cli.datamodule, SegmentationDataModule)
+    assert cli.model.objects == cli.datamodule.object_ids and cli.model.num_classes == 7
+    assert cli.model.image_size == cli.datamodule.image_size
+    small = lightning_cli(
+        ["-c", str(segment), "--data.objects=[009_gelatin_box]", "--data.image_size=64"]
+        + run_args(tmp_path),
+        run=False,
+    )
+    assert small.model.objects == ["009_gelatin_box"] and small.model.image_size == 64
 
 
 def fit(tmp_path: Path, *extra: str) -> Path:
@@ -368,3 +392,16 @@ def test_ctrl_c_is_one_line_and_exit_130_also_after_lightnings_own_shutdown(monk
         assert exit_info.value.code == 130
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("interrupted: ") and words in lines[0]
+
+
+def test_a_fit_is_the_segmenters_where_its_last_model_class_path_says_so(tmp_path):
+    from wbvs_lightning.experiments.lightning import trains_segmenter
+
+    segment = str(ROOT / "sweeps" / "segment.yaml")
+    tiny = str(ROOT / "tests" / "fixtures" / "segment_tiny.yaml")  # no class_path: no change
+    assert trains_segmenter(["fit", "-c", segment, "-c", tiny])
+    assert trains_segmenter(["fit", f"--config={segment}"])
+    assert not trains_segmenter(["fit", "-c", MAIN, "-c", TINY])
+    assert not trains_segmenter(["fit", "-c", segment, "--model=wbvs_lightning.models.RPRModule"])
+    assert trains_segmenter({"model": {"class_path": "wbvs_lightning.models.SegmentationModule"}})
+    assert not trains_segmenter({"fit": {"model": {"class_path": "EquivariantModule"}}})

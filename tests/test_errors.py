@@ -3,6 +3,7 @@ before any long work; ``--debug`` keeps the traceback."""
 
 import contextlib
 import fcntl
+import functools
 import io
 import json
 import os
@@ -163,6 +164,31 @@ def another_run_holding(folder: Path):
 
 def servo_oracle(episodes: str) -> list[str]:
     return ["servo", "--controller", "oracle", "--episodes", episodes]
+
+
+@functools.cache
+def trained() -> dict[str, Path]:
+    """Tiny checkpoints, trained once per process: a pose model and a segmenter of the cracker
+    box and the gelatin box, and a segmenter of the mustard bottle alone."""
+    from tests.segmenter import fit_segmenter
+    from tests.test_cli import fit as fit_pose
+
+    folder = Path(tempfile.mkdtemp(prefix="wbvs-errors-"))
+    return {
+        "pose": fit_pose(folder / "pose") / "checkpoints" / "last.ckpt",
+        "segmenter": fit_segmenter(folder / "segmenter"),
+        "mustard_segmenter": fit_segmenter(
+            folder / "mustard", "--data.objects=[006_mustard_bottle]"
+        ),
+    }
+
+
+def servo_masks(*extra: str) -> list[str]:
+    return ["servo", "--masks", "predicted", *extra]
+
+
+def fit_segmenter_args(*extra: str) -> list[str]:
+    return ["fit", "-c", str(ROOT / "sweeps" / "segment.yaml"), *extra]
 
 
 CASES = {
@@ -392,6 +418,40 @@ CASES = {
         ["report-servo", "{folder}", "--", "-c", "x.yaml"],
         "takes no arguments after --",
     ),
+    "servo on predicted masks without a segmenter": (
+        servo_masks("--controller", "features"),
+        "masks=predicted needs --segmenter",
+    ),
+    "servo with a segmenter and the simulator's masks": (
+        ["servo", "--controller", "features", "--segmenter", "{rpr}"],
+        "add --masks predicted",
+    ),
+    "servo with a pose checkpoint as the segmenter": (
+        servo_masks("--controller", "features", "--segmenter", "{rpr}"),
+        "holds a RPRModule, not a segmenter",
+    ),
+    "servo with a segmenter of other objects than the pose model": (
+        servo_masks(
+            "--controller", "ours+vs", "--ckpt", "{pose}", "--segmenter", "{mustard_segmenter}"
+        ),
+        "the segmenter was trained on ['006_mustard_bottle'], not on ['003_cracker_box'",
+    ),
+    "servo on objects the segmenter does not know": (
+        servo_masks("--controller", "features", "--segmenter", "{segmenter}"),
+        "not on ['002_master_chef_can', '005_tomato_soup_can'",
+    ),
+    "servo with an unknown mask source": (
+        ["servo", "--controller", "features", "--masks", "drawn"],
+        "masks='drawn' must be one of simulator, predicted, predicted-current",
+    ),
+    "segmenter input not a multiple of 8": (
+        fit_segmenter_args("--data.image_size=100"),
+        "data.image_size=100 must be a multiple of 8",
+    ),
+    "segmenter of an unknown architecture": (
+        fit_segmenter_args("--model.init_args.net.init_args.arch=vgg"),
+        "arch='vgg' must be 'unet' or one of",
+    ),
 }
 
 
@@ -414,6 +474,8 @@ def run_case(case: str, tmp_path: Path) -> tuple[list[str], int, list[str]]:
     lines it printed on stderr, run in-process from the repository root."""
     argv, _, *env = CASES[case]
     paths = files(tmp_path)
+    if any(f"{{{name}}}" in " ".join(argv) for name in ("pose", "segmenter", "mustard_segmenter")):
+        paths |= trained()
     argv = [arg.format(**paths) for arg in argv]
     if argv[0] == "fit":
         argv += [f"--data.cache_dir={tmp_path / 'cache'}", f"--trainer.default_root_dir={tmp_path}"]
@@ -479,39 +541,61 @@ API_HEAD = """
 ## The Python API
 
 Each is a case of `tests/test_estimator.py`: `relative_pose` of two rendered views with the one
-input changed raises one `ValueError` (the message below); `next_camera_pose` also refuses a
-`T_world_cam` that is not rigid (`2 * np.eye(4)`, a NaN, a 3x3).
+input changed raises one `ValueError` (the message below), on a tiny model loaded with a tiny
+segmenter of the cracker box and the gelatin box (`{pose}`, `{segmenter}`; `no mask and no
+segmenter`: the model alone); `next_camera_pose` also refuses a `T_world_cam` that is not rigid
+(`2 * np.eye(4)`, a NaN, a 3x3); the last row is `load(...)` itself.
 
 | input | the ValueError |
 |---|---|
 """
 
 
-def api_rows(folder: Path) -> list[str]:
-    """The API cases' messages, from a tiny model trained under ``folder``."""
+def without_checkpoint_paths(text: str) -> str:
+    """``text`` with the trained checkpoints' paths written as their ``{name}``."""
+    for name, path in (trained.cache_info().currsize and trained() or {}).items():
+        text = text.replace(str(path), f"{{{name}}}")
+    return text
+
+
+def api_rows() -> list[str]:
+    """The API cases' messages, from the tiny models of ``trained``."""
     import numpy as np
 
     import wbvs_lightning
-    from tests.test_cli import fit
-    from tests.test_estimator import API_CASES, bad_inputs
+    from tests.test_estimator import API_CASES, bad_inputs, relative_pose_of_case
     from wbvs_lightning.sim.assets import load_objects
     from wbvs_lightning.sim.scene import ObjectRenderer
 
-    estimator = wbvs_lightning.load(fit(folder) / "checkpoints" / "last.ckpt")
+    checkpoints = trained()
+    estimator = wbvs_lightning.load(checkpoints["pose"], segmenter=checkpoints["segmenter"])
     renderer = ObjectRenderer(load_objects(["003_cracker_box"]), estimator.render)
     rng = np.random.default_rng(5)
     a, b = (renderer.sample_view(0, rng) for _ in range(2))
     K = estimator.render.render_K.numpy().astype(np.float64)
     cases = bad_inputs(a, K)
     rows = []
-    for case in API_CASES:
-        arguments = dict(image_a=a.rgb, mask_a=a.mask, image_b=b.rgb, mask_b=b.mask, K=K)
+
+    def row(case: str, attempt) -> str:
         try:
-            estimator.relative_pose(**(arguments | {"distance_a": 0.5} | cases[case][0]))
+            attempt()
             message = "(accepted)"
         except ValueError as error:
             message = str(error).replace("|", "\\|")
-        rows.append(f"| {case} | `{message}` |")
+        return f"| {case} | `{without_checkpoint_paths(message)}` |"
+
+    for case in API_CASES:
+        change = cases[case][0]
+        rows.append(
+            row(case, lambda change=change: relative_pose_of_case(estimator, a, b, K, change))
+        )
+    other = checkpoints["mustard_segmenter"]
+    rows.append(
+        row(
+            "load with a segmenter of other objects",
+            lambda: wbvs_lightning.load(checkpoints["pose"], segmenter=other),
+        )
+    )
     return rows
 
 
@@ -524,10 +608,9 @@ def errors_page() -> str:
             line = (lines or ["(nothing)"])[0].replace(f"{folder}/", "").replace(folder, ".")
         variables = [f"{key}={value}" for key, value in (env[0] if env else {}).items()]
         command = " ".join([*variables, *argv]).replace(f"{ROOT}/", "")
-        line = line.replace(f"{ROOT}/", "").replace("|", "\\|")
+        line = without_checkpoint_paths(line.replace(f"{ROOT}/", "")).replace("|", "\\|")
         rows.append(f"| {case} | `{command}` | `{line}` |")
-    with tempfile.TemporaryDirectory() as folder:
-        api = api_rows(Path(folder))
+    api = api_rows()
     return PAGE_HEAD + "\n".join(rows) + "\n" + API_HEAD + "\n".join(api) + "\n"
 
 

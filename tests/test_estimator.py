@@ -107,14 +107,35 @@ def test_bad_inputs_say_what_is_wrong(estimator, views):
         estimator.prepare(view.rgb, np.zeros_like(view.mask))
 
 
-def test_the_readme_example_runs_as_written(checkpoint, tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def learnt_segmenter(tmp_path_factory):
+    """A tiny segmenter trained long enough to find the cracker box on a plain background."""
+    from tests.segmenter import fit_segmenter
+
+    return fit_segmenter(
+        tmp_path_factory.mktemp("learnt"),
+        "--trainer.max_steps=150",
+        "--data.train_images=32",
+        "--data.clutter.distractors=[0, 1]",
+        "--data.clutter.table_probability=0",
+        "--model.init_args.optimizer.init_args.lr=0.01",
+    )
+
+
+def test_the_readme_example_runs_as_written_without_masks(
+    checkpoint, learnt_segmenter, tmp_path, monkeypatch
+):
     readme = (ROOT / "README.md").read_text()
     example = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
-    assert len(example.splitlines()) <= 12
-    path = re.search(r'load\("([^"]+)"\)', example).group(1)
+    assert len(example.splitlines()) <= 14 and "mask_" not in example  # no mask given
+    paths = (
+        re.search(r'ckpt = "([^"]+)"', example).group(1),
+        re.search(r'segmenter="([^"]+)"', example).group(1),
+    )
     monkeypatch.chdir(tmp_path)
-    (tmp_path / path).parent.mkdir(parents=True)
-    (tmp_path / path).symlink_to(checkpoint)
+    for path, target in zip(paths, (checkpoint, learnt_segmenter), strict=True):
+        (tmp_path / path).parent.mkdir(parents=True)
+        (tmp_path / path).symlink_to(target)
     scope: dict = {}
     exec(compile(example, "README.md", "exec"), scope)
     assert scope["T_a_b"].shape == (4, 4)
@@ -147,31 +168,70 @@ def bad_inputs(view, K):
         "K of rank 2": ({"K": rank2}, "finite pinhole matrix"),
         "K with a NaN": ({"K": with_nan}, "finite pinhole matrix"),
         "K of another image size": ({"K": 3 * K * [[1], [1], [1 / 3]]}, "principal point"),
+        "no mask and no segmenter": ({"mask_a": None, SEGMENTER: False}, "no segmenter is loaded"),
+        "no mask and no object id": ({"mask_b": None}, "give object_id"),
+        "an object the segmenter does not know": (
+            {"mask_a": None, "object_id": "035_power_drill"},
+            "not on ['035_power_drill']",
+        ),
     }
 
 
+SEGMENTER = "with the segmenter"  # a case's key: False runs it on the model without one
 API_CASES = ["float 0-255", "NaN image", "negative distance", "zero distance", "NaN distance"]
 API_CASES += ["inf distance", "string distance", "one K for two sizes", "K all zeros"]
 API_CASES += ["K of rank 2", "K with a NaN", "K of another image size"]
+API_CASES += ["no mask and no segmenter", "no mask and no object id"]
+API_CASES += ["an object the segmenter does not know"]
+
+
+def relative_pose_of_case(estimator: PoseEstimator, a, b, K, change: dict):
+    """``relative_pose`` of views ``a``, ``b`` with one input changed (``estimator`` has a
+    segmenter; a case marked ``SEGMENTER: False`` runs without it)."""
+    change = dict(change)
+    if not change.pop(SEGMENTER, True):
+        estimator = PoseEstimator(estimator.model, estimator.render, estimator.pair)
+    arguments = dict(image_a=a.rgb, mask_a=a.mask, image_b=b.rgb, mask_b=b.mask, K=K)
+    return estimator.relative_pose(**(arguments | {"distance_a": 0.5} | change))
+
+
+@pytest.fixture(scope="module")
+def with_segmenter(checkpoint, segmenter_checkpoint) -> PoseEstimator:
+    return wbvs_lightning.load(checkpoint, segmenter=segmenter_checkpoint)
 
 
 @pytest.mark.parametrize("case", API_CASES)
-def test_a_wrong_input_is_a_one_line_value_error_not_a_wrong_pose(estimator, views, case):
-    K = estimator.render.render_K.numpy().astype(np.float64)
+def test_a_wrong_input_is_a_one_line_value_error_not_a_wrong_pose(with_segmenter, views, case):
+    K = with_segmenter.render.render_K.numpy().astype(np.float64)
     cases = bad_inputs(views[0], K)
     assert list(cases) == API_CASES
     change, words = cases[case]
-    arguments = {
-        "image_a": views[0].rgb,
-        "mask_a": views[0].mask,
-        "image_b": views[1].rgb,
-        "mask_b": views[1].mask,
-        "K": K,
-        "distance_a": 0.5,
-    } | change
     with pytest.raises(ValueError, match=re.escape(words)) as error:
-        estimator.relative_pose(**arguments)
+        relative_pose_of_case(with_segmenter, views[0], views[1], K, change)
     assert "\n" not in str(error.value)
+
+
+def test_a_segmenter_of_other_objects_than_the_model_is_refused_at_load(checkpoint, tmp_path):
+    from tests.segmenter import fit_segmenter
+
+    mustard = fit_segmenter(tmp_path, "--data.objects=[006_mustard_bottle]")
+    with pytest.raises(ValueError, match=r"trained on \['006_mustard_bottle'\], not on"):
+        wbvs_lightning.load(checkpoint, segmenter=mustard)
+
+
+def test_left_out_masks_are_the_segmenters(with_segmenter, views, monkeypatch):
+    """Without masks the API answers as with the segmenter's masks passed in."""
+    a, b = views[0], views[1]
+    K = with_segmenter.render.render_K.numpy()
+    found = {"003_cracker_box": [a.mask, b.mask]}
+    monkeypatch.setattr(
+        with_segmenter.segmenter, "masks", lambda images, object_id: found[object_id].pop(0)[None]
+    )
+    segmented = with_segmenter.relative_pose(
+        a.rgb, None, b.rgb, None, K, 0.5, object_id="003_cracker_box"
+    )
+    given = with_segmenter.relative_pose(a.rgb, a.mask, b.rgb, b.mask, K, 0.5)
+    np.testing.assert_allclose(segmented, given, atol=1e-6)
 
 
 def test_next_camera_pose_refuses_a_non_rigid_camera_pose(estimator, views):

@@ -25,6 +25,20 @@ def test_servo_callback_logs_pcs_and_add(tmp_path, episodes):
     assert {"val/pcs_0.03", "val/add"} <= set(header)
 
 
+def test_servo_callback_runs_on_a_segmenters_masks(tmp_path, segmenter_checkpoint):
+    run = fit(
+        tmp_path,
+        "--trainer.max_steps=2",
+        "--data.train_pairs=8",
+        "--data.batch_size=4",
+        *SERVO_CALLBACK,
+        "--trainer.callbacks.masks=predicted",
+        f"--trainer.callbacks.segmenter={segmenter_checkpoint}",
+    )
+    header = (run / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"val/pcs_0.03", "val/add"} <= set(header)
+
+
 def test_gpu_config_with_the_servo_callback_runs_on_cpu(tmp_path):
     """sweeps/gpu.yaml end to end at tiny sizes, its accelerator and precision overridden."""
     run = fit(

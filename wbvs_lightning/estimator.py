@@ -1,5 +1,6 @@
 """The Python API: a trained model as a relative-pose estimator for images from any pinhole
-camera, for use outside the servo benchmark (``load(checkpoint)``).
+camera, for use outside the servo benchmark (``load(checkpoint)``); with a segmenter
+(``load(checkpoint, segmenter=...)``) it finds the object's masks itself.
 
 Conventions (``docs/conventions.md``): ``T_a_b`` ``(4, 4)`` maps points of frame ``b`` into
 frame ``a``; cameras are OpenCV (x right, y down, z forward; pixel centres at ``+0.5``); ``K`` is
@@ -15,6 +16,7 @@ from torch import Tensor
 
 from .data.pairs import prepare_views
 from .geometry import centred_pose_to_transform, intrinsics_from_fov, pose7_to_transform
+from .masks import MaskPredictor
 from .models import RelativePoseModule
 from .recipe import PairConfig, RenderConfig
 from .runs import load_run
@@ -158,13 +160,38 @@ class PoseEstimator:
     Images of any size and intrinsics are warped into the training camera (exact for a pinhole
     camera), centred on the object's mask when the model was trained centred, and reduced to
     the training image size, as in training; the answer is turned back into the cameras of the
-    images passed.
+    images passed. With a ``segmenter``, a mask left out (``None``) is the segmenter's mask of
+    ``object_id`` in that image.
     """
 
-    def __init__(self, model: RelativePoseModule, render: RenderConfig, pair: PairConfig) -> None:
+    def __init__(
+        self,
+        model: RelativePoseModule,
+        render: RenderConfig,
+        pair: PairConfig,
+        segmenter: MaskPredictor | None = None,
+    ) -> None:
         self.model = model.eval()
         self.render = render
         self.pair = pair
+        self.segmenter = segmenter
+
+    def mask(self, image: Array, object_id: str | None) -> np.ndarray:
+        """The segmenter's bool mask ``(H, W)`` / ``(B, H, W)`` of ``object_id`` in RGB
+        images (as ``relative_pose`` takes them)."""
+        rgb = _batched_images(image)
+        if self.segmenter is None:
+            raise ValueError(
+                "no mask was given and no segmenter is loaded: pass the object's masks, or load "
+                "the model with a segmenter (load(ckpt, segmenter=<a fit -c sweeps/segment.yaml "
+                "checkpoint>)) and give object_id"
+            )
+        if object_id is None:
+            raise ValueError(
+                f"no mask was given: give object_id, which of {self.segmenter.objects} to segment"
+            )
+        masks = self.segmenter.masks(rgb, object_id)
+        return masks[0] if np.ndim(image) == 3 else masks
 
     @property
     def device(self) -> torch.device:
@@ -172,6 +199,8 @@ class PoseEstimator:
 
     def to(self, device: str | torch.device) -> "PoseEstimator":
         self.model.to(device)
+        if self.segmenter is not None:
+            self.segmenter.module.to(device)
         return self
 
     def prepare(self, images: Array, masks: Array, K: Array | None = None) -> dict[str, Tensor]:
@@ -250,12 +279,13 @@ class PoseEstimator:
     def relative_pose(
         self,
         image_a: Array,
-        mask_a: Array,
+        mask_a: Array | None,
         image_b: Array,
-        mask_b: Array,
+        mask_b: Array | None,
         K: Array | None = None,
         distance_a: float | Array = 1.0,
         K_b: Array | None = None,
+        object_id: str | None = None,
     ) -> Array:
         """``T_a_b``: the pose of camera ``b`` in camera ``a``'s frame, ``(4, 4)`` or
         ``(B, 4, 4)`` float64 (numpy unless torch images were passed).
@@ -266,11 +296,17 @@ class PoseEstimator:
         camera's field of view. ``distance_a``: metres from camera ``a`` to the object's centre
         (e.g. the median depth over ``mask_a``); from images alone a centred model's
         translation is known up to this scale, so the default 1 gives it in those units.
+        ``mask_*`` ``None``: the segmenter's mask of ``object_id`` (see ``load``).
         """
-        return _like(self._relative(image_a, mask_a, image_b, mask_b, K, distance_a, K_b), image_a)
+        arguments = (image_a, mask_a, image_b, mask_b, K, distance_a, K_b, object_id)
+        return _like(self._relative(*arguments), image_a)
 
-    def _relative(self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None) -> Tensor:
+    def _relative(
+        self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None, object_id=None
+    ) -> Tensor:
         rgb_a, rgb_b = _batched_images(image_a), _batched_images(image_b)
+        mask_a = self.mask(rgb_a, object_id) if mask_a is None else mask_a
+        mask_b = self.mask(rgb_b, object_id) if mask_b is None else mask_b
         (height_a, width_a), (height_b, width_b) = rgb_a.shape[1:3], rgb_b.shape[1:3]
         if K is not None and K_b is None and (height_a, width_a) != (height_b, width_b):
             raise ValueError(
@@ -285,12 +321,13 @@ class PoseEstimator:
     def next_camera_pose(
         self,
         image: Array,
-        mask: Array,
+        mask: Array | None,
         target_image: Array,
-        target_mask: Array,
+        target_mask: Array | None,
         T_world_cam: Array,
         distance: float | Array,
         K: Array | None = None,
+        object_id: str | None = None,
     ) -> Array:
         """Where the camera should go to see the target view: ``T_world_cam @ T_cam_target``,
         ``(4, 4)`` / ``(B, 4, 4)`` float64, for a control loop that moves a fraction of the way
@@ -298,7 +335,8 @@ class PoseEstimator:
         to the object's centre (the median depth over ``mask``); the rest as ``relative_pose``.
         """
         T_world_cam = _rigid(T_world_cam)
-        T_cam_target = self._relative(image, mask, target_image, target_mask, K, distance)
+        arguments = (image, mask, target_image, target_mask, K, distance, None, object_id)
+        T_cam_target = self._relative(*arguments)
         return _like(T_world_cam @ T_cam_target, image)
 
 
@@ -309,8 +347,13 @@ def _like(transform: Tensor, images: Array) -> Array:
     return result if isinstance(images, Tensor) else result.numpy()
 
 
-def load(checkpoint: str | Path) -> PoseEstimator:
-    """The model of a ``fit`` checkpoint as a ``PoseEstimator`` (on the CPU; ``.to("cuda")``)."""
-
+def load(checkpoint: str | Path, segmenter: str | Path | None = None) -> PoseEstimator:
+    """The model of a ``fit`` checkpoint as a ``PoseEstimator`` (on the CPU; ``.to("cuda")``);
+    ``segmenter``: a checkpoint of ``fit -c sweeps/segment.yaml`` trained on (at least) the
+    model's objects, which then finds the masks left out."""
     run = load_run(checkpoint)
-    return PoseEstimator(run.model, run.render, run.pair)
+    masks = None
+    if segmenter is not None:
+        masks = MaskPredictor.load(segmenter)
+        masks.check_objects(run.objects, f"the objects of the pose model {checkpoint}")
+    return PoseEstimator(run.model, run.render, run.pair, masks)

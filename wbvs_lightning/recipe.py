@@ -23,6 +23,16 @@ OCCLUDER_SHAPES = [
 ]
 
 
+# the paper's objects that ship (six of its seven): what the models train on by default
+DEFAULT_OBJECTS = [
+    "002_master_chef_can",
+    "003_cracker_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "009_gelatin_box",
+    "035_power_drill",
+]
+
 MAX_RENDER_SIZE = 2048  # px of a render's side (image_size * supersample), as the wrist camera
 
 

@@ -8,12 +8,19 @@ from pathlib import Path
 import torch
 import yaml
 
-from .models import AbsolutePoseModule, EquivariantModule, RelativePoseModule, RPRModule
+from .models import (
+    AbsolutePoseModule,
+    EquivariantModule,
+    RelativePoseModule,
+    RPRModule,
+    SegmentationModule,
+)
 from .models.base import checkpoint_recipe
 from .recipe import InputRecipe, PairConfig, RenderConfig
+from .sim.assets import object_id_of
 
 # init arguments of the LightningModules that are nets (saved as class_path/init_args)
-NET_ARGUMENTS = ("extractor", "transformer", "regressor")
+NET_ARGUMENTS = ("extractor", "transformer", "regressor", "net")
 MODULES = {module.__name__: module for module in (EquivariantModule, RPRModule, AbsolutePoseModule)}
 
 
@@ -29,6 +36,7 @@ class TrainedRun:
     render: RenderConfig
     pair: PairConfig
     checkpoint: Path
+    objects: list[str]  # the ids of the objects it was trained on
 
     @property
     def recipe(self) -> InputRecipe:
@@ -91,6 +99,11 @@ def load_run(checkpoint: str | Path) -> TrainedRun:
     if not saved or "_class_path" not in saved or not data:
         raise RunError(f"{checkpoint} is not a checkpoint of a wbvs_lightning fit run")
     module = MODULES.get(saved["_class_path"].rsplit(".", 1)[-1])
+    if module is None and saved["_class_path"].endswith(SegmentationModule.__name__):
+        raise RunError(
+            f"{checkpoint} holds a segmenter, not a pose model: pass it as the segmenter "
+            "(--segmenter, or load(..., segmenter=...))"
+        )
     if module is None:
         raise RunError(
             f"{checkpoint} holds a {saved['_class_path']}, not one of {', '.join(MODULES)}"
@@ -110,4 +123,24 @@ def load_run(checkpoint: str | Path) -> TrainedRun:
         raise RunError(f"{checkpoint} cannot be rebuilt as a model ({error})") from None
     render = RenderConfig(**data["render"])
     pair = PairConfig(**data["pair"])
-    return TrainedRun(model.eval(), render, pair, checkpoint)
+    objects = [object_id_of(o) for o in data.get("objects", [])]
+    return TrainedRun(model.eval(), render, pair, checkpoint, objects)
+
+
+def load_segmenter(checkpoint: str | Path) -> SegmentationModule:
+    """The segmenter of a ``fit -c sweeps/segment.yaml`` checkpoint (eval mode, on the CPU)."""
+    checkpoint = Path(checkpoint)
+    saved = read_checkpoint(checkpoint).get("hyper_parameters") or {}
+    kind = str(saved.get("_class_path", "")).rsplit(".", 1)[-1]
+    if kind != SegmentationModule.__name__:
+        raise RunError(
+            f"{checkpoint} holds {'a ' + kind if kind else 'no model of this project'}, not a "
+            "segmenter: pass a checkpoint of fit -c sweeps/segment.yaml"
+        )
+    try:
+        module = SegmentationModule.load_from_checkpoint(
+            checkpoint, map_location="cpu", weights_only=True
+        )
+    except (ValueError, RuntimeError, TypeError, KeyError) as error:
+        raise RunError(f"{checkpoint} cannot be rebuilt as a segmenter ({error})") from None
+    return module.eval()

@@ -8,16 +8,15 @@ import numpy as np
 import pytest
 import torch
 
+from tests.servo.conftest import SCENE
 from wbvs_lightning.cli import main
 from wbvs_lightning.experiments.reports.servo import by_perturbation
-from wbvs_lightning.experiments.servo_run import save_episodes
 from wbvs_lightning.geometry import geodesic_angle, sample_tabletop_poses
 from wbvs_lightning.servo.controllers import OracleController
 from wbvs_lightning.servo.episodes import (
     FORMAT,
     FORMAT_V1,
     EpisodeError,
-    generate_episodes,
     kind_sets,
     load_episodes,
     wanted_baselines,
@@ -26,23 +25,6 @@ from wbvs_lightning.servo.fine import FeatureStage, FineStage, StageChain, back_
 from wbvs_lightning.servo.loop import run_episode
 from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
 from wbvs_lightning.sim.world import IntrinsicsError, Perturbation
-
-SCENE = RobotSceneConfig(image_size=64)
-
-
-@pytest.fixture(scope="module")
-def kinematics():
-    return PandaKinematics()
-
-
-@pytest.fixture(scope="module")
-def base_file(tmp_path_factory, assets, kinematics):
-    episodes = generate_episodes(
-        ["003_cracker_box"], {"003_cracker_box": assets[0].center}, 2, SCENE, kinematics
-    )
-    path = tmp_path_factory.mktemp("episodes") / "base.json"
-    save_episodes(path, episodes, SCENE)
-    return path
 
 
 def make(out, *args):

@@ -6,7 +6,7 @@ from lightning.pytorch.utilities import rank_zero_warn
 
 from ..servo.controllers import LearnedController
 from ..servo.episodes import load_episodes
-from ..servo.loop import LoopConfig, run_episode
+from ..servo.loop import LoopConfig, PredictedMasks, run_episode
 from ..servo.metrics import pcs
 from ..sim.assets import available_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene
@@ -30,7 +30,8 @@ class ServoEvalCallback(L.Callback):
     """Every ``every_n_epochs`` training epochs, servo the model being trained (as the ``ours``
     or ``rpr`` controller, no fine stage) through ``max_episodes`` episodes of ``episodes``,
     spread over the objects the data trains on, with the episodes file's wrist camera, and log
-    ``val/pcs_0.03`` and ``val/add`` (mean ADD, metres)."""
+    ``val/pcs_0.03`` and ``val/add`` (mean ADD, metres). ``masks`` and ``segmenter`` as the
+    ``servo`` tool's: the simulator's masks, or a segmenter's."""
 
     def __init__(
         self,
@@ -39,11 +40,14 @@ class ServoEvalCallback(L.Callback):
         max_episodes: int = 6,
         max_steps: int = 5,
         eps: float = 0.03,
+        masks: str = "simulator",
+        segmenter: str | None = None,
     ) -> None:
         if every_n_epochs < 1 or max_episodes < 1:
             raise ValueError("ServoEvalCallback needs every_n_epochs >= 1 and max_episodes >= 1")
         self.episodes_file, self.every_n_epochs = episodes, every_n_epochs
         self.max_episodes, self.max_steps, self.eps = max_episodes, max_steps, eps
+        self.masks = PredictedMasks.of(masks, segmenter)
         self._setup = None
 
     def _prepare(self, datamodule):
@@ -53,6 +57,8 @@ class ServoEvalCallback(L.Callback):
         )
         assets = {a.object_id: a for a in datamodule.assets}
         chosen = spread_over_objects(episodes, self.max_episodes)
+        if self.masks is not None:
+            self.masks.predictor.check_objects(datamodule.object_ids, "the objects trained on")
         scenes = {
             o: PandaScene(assets[o], scene, asset_root=root) for o in {e.object_id for e in chosen}
         }
@@ -75,7 +81,13 @@ class ServoEvalCallback(L.Callback):
         controller = LearnedController(pl_module, datamodule.render, datamodule.pair, "training")
         adds = [
             run_episode(
-                e, assets[e.object_id], scenes[e.object_id], kinematics, controller, loop
+                e,
+                assets[e.object_id],
+                scenes[e.object_id],
+                kinematics,
+                controller,
+                loop,
+                self.masks,
             ).add
             for e in episodes
         ]

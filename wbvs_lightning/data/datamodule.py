@@ -9,21 +9,13 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..files import check_writable
-from ..recipe import InputRecipe, PairConfig, RenderConfig
+from ..recipe import DEFAULT_OBJECTS, InputRecipe, PairConfig, RenderConfig
 from ..sim.assets import load_objects
 from .folders import FolderSource, read_views_folder, split_views
 from .pairs import prepared_to_pair, views_to_pair
 from .sources import OnlineSource, ViewBank
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
-DEFAULT_OBJECTS = [
-    "002_master_chef_can",
-    "003_cracker_box",
-    "005_tomato_soup_can",
-    "006_mustard_bottle",
-    "009_gelatin_box",
-    "035_power_drill",
-]
 
 
 class PairDataset(Dataset):

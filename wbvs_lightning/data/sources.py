@@ -4,6 +4,7 @@ import hashlib
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -130,15 +131,43 @@ def prepare_compact(
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
 
 
+def build_folder_once(path: Path, write: Callable[[Path], dict]) -> None:
+    """Make the cached folder ``path`` unless it is complete: ``write(partial)`` fills a
+    temporary folder beside it and returns what its ``complete.json`` records; the folder is
+    renamed into place with that file last, so an interrupted build is never mistaken for a
+    complete one. Builders of one folder take turns on ``<path>.lock`` (an advisory ``flock``,
+    released by the kernel when its holder dies, even by ``kill -9``; the file names the
+    holder's pid): the second process waits and then finds the folder the first one built."""
+
+    def announce(holder: str) -> None:
+        print(f"waiting for process {holder}, which is building {path}", flush=True)
+
+    lock = path.parent / f"{path.name}.lock"
+    with exclusive_lock(lock, str(path), on_wait=announce):
+        if (path / _COMPLETE).is_file():  # the process we waited for built it
+            return
+        # under the lock, a partial folder is a dead builder's
+        for stale in path.parent.glob(f"{path.name}.partial-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        partial = path.parent / f"{path.name}.partial-{os.getpid()}"
+        partial.mkdir()
+        try:
+            info = write(partial)
+            (partial / _COMPLETE).write_text(json.dumps(info, indent=1))
+            if path.exists():  # left by a builder killed between its rename and now
+                shutil.rmtree(path)
+            partial.rename(path)
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise
+
+
 class ViewBank:
     """``views_per_object`` views of each object, rendered once into ``cache_dir`` and reused
     while their key (render config, objects and their mesh contents, count, seed) matches.
 
-    A bank is written to a temporary folder and renamed into place with its ``complete.json``
-    last, so an interrupted build is never mistaken for a complete one. Builders of one bank
-    take turns on ``bank-<key>.lock`` (an advisory ``flock``, released by the kernel when its
-    holder dies, even by ``kill -9``; the file names the holder's pid): the second process waits
-    and then reuses the bank the first one built.
+    A bank is built once (``build_folder_once``: a temporary folder renamed into place, builders
+    taking turns on ``bank-<key>.lock``); a second process waits and then reuses it.
     """
 
     def __init__(
@@ -168,14 +197,10 @@ class ViewBank:
 
     def build(self, progress: bool = True) -> "ViewBank":
         """Render the bank unless a complete one with the same key exists."""
-        if self.is_complete:
-            return self
-        check_writable(self.path.parent, "data.cache_dir")
-        self.check_size()
-        lock = self.path.parent / f"{self.path.name}.lock"
-        with exclusive_lock(lock, str(self.path), on_wait=self._announce_wait):
-            if not self.is_complete:  # else the process we waited for built it
-                self._render_into_place(progress)
+        if not self.is_complete:
+            check_writable(self.path.parent, "data.cache_dir")
+            self.check_size()
+            build_folder_once(self.path, lambda partial: self._render_into(partial, progress))
         return self
 
     def check_size(self) -> None:
@@ -194,49 +219,33 @@ class ViewBank:
                 "views (data.views_per_object) or smaller images (data.render.image_size)"
             )
 
-    def _announce_wait(self, holder: str) -> None:
-        print(f"waiting for process {holder}, which is building {self.path}", flush=True)
-
-    def _render_into_place(self, progress: bool) -> None:
-        # under the lock, a partial folder is a dead builder's
-        for stale in self.path.parent.glob(f"{self.path.name}.partial-*"):
-            shutil.rmtree(stale, ignore_errors=True)
-        partial = self.path.parent / f"{self.path.name}.partial-{os.getpid()}"
-        partial.mkdir()
+    def _render_into(self, partial: Path, progress: bool) -> dict:
         renderer = ObjectRenderer(self.objects, self.render_config)
         rng = np.random.default_rng([self.seed, 0xBA7C])
-        try:
-            for object_index, asset in enumerate(self.objects):
-                count = self.render_config.shared_lights
-                lights = [renderer.draw_light(rng) for _ in range(count)] or [None]
-                views = [
-                    renderer.sample_view(object_index, rng, light=lights[i % len(lights)])
-                    for i in tqdm(
-                        range(self.views_per_object),
-                        desc=f"bank {asset.object_id}",
-                        disable=None if progress else True,  # None: only on a terminal
-                        leave=False,
-                    )
-                ]
-                folder = partial / asset.object_id
-                folder.mkdir()
-                np.save(folder / "rgb.npy", np.stack([v.rgb for v in views]))
-                np.save(folder / "mask.npy", np.stack([v.mask for v in views]))
-                np.save(folder / "depth.npy", np.stack([v.depth for v in views]).astype(np.float16))
-                np.save(folder / "T_world_cam.npy", np.stack([v.T_world_cam for v in views]))
-            info = {
-                "key": self.key,
-                "objects": [o.object_id for o in self.objects],
-                "views_per_object": self.views_per_object,
-                "render": self.render_config.to_dict(),
-            }
-            (partial / _COMPLETE).write_text(json.dumps(info, indent=1))
-            if self.path.exists():  # left by a builder killed between its rename and now
-                shutil.rmtree(self.path)
-            partial.rename(self.path)
-        except BaseException:
-            shutil.rmtree(partial, ignore_errors=True)
-            raise
+        for object_index, asset in enumerate(self.objects):
+            count = self.render_config.shared_lights
+            lights = [renderer.draw_light(rng) for _ in range(count)] or [None]
+            views = [
+                renderer.sample_view(object_index, rng, light=lights[i % len(lights)])
+                for i in tqdm(
+                    range(self.views_per_object),
+                    desc=f"bank {asset.object_id}",
+                    disable=None if progress else True,  # None: only on a terminal
+                    leave=False,
+                )
+            ]
+            folder = partial / asset.object_id
+            folder.mkdir()
+            np.save(folder / "rgb.npy", np.stack([v.rgb for v in views]))
+            np.save(folder / "mask.npy", np.stack([v.mask for v in views]))
+            np.save(folder / "depth.npy", np.stack([v.depth for v in views]).astype(np.float16))
+            np.save(folder / "T_world_cam.npy", np.stack([v.T_world_cam for v in views]))
+        return {
+            "key": self.key,
+            "objects": [o.object_id for o in self.objects],
+            "views_per_object": self.views_per_object,
+            "render": self.render_config.to_dict(),
+        }
 
     @property
     def arrays(self) -> list[dict[str, np.ndarray]]:

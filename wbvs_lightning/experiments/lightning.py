@@ -1,13 +1,17 @@
 """The one config system: LightningCLI (``class_path``/``init_args``, omegaconf interpolation)
 with the values that data and model share linked, not copied."""
 
+import sys
 from pathlib import Path
 
+import yaml
 from lightning.pytorch.cli import LightningCLI
 
 from ..data.datamodule import PairDataModule
-from ..models import RelativePoseModule
+from ..data.segmentation import SegmentationDataModule
+from ..models import RelativePoseModule, SegmentationModule
 from ..runs import net_configs, read_checkpoint
+from ..sim.assets import object_id_of
 
 
 def recipe_fields(render, pair) -> dict:
@@ -82,6 +86,54 @@ class WBVSCLI(LightningCLI):
         super().after_instantiate_classes()
 
 
+def object_ids_of(objects: list[str]) -> list[str]:
+    return [object_id_of(o) for o in objects]
+
+
+class SegmentCLI(WBVSCLI):
+    """The segmenter's fit: ``SegmentationModule`` on ``SegmentationDataModule``, the classes
+    and the input size linked from the data."""
+
+    def add_arguments_to_parser(self, parser) -> None:
+        parser.link_arguments("data.objects", "model.init_args.objects", compute_fn=object_ids_of)
+        parser.link_arguments("data.image_size", "model.init_args.image_size")
+        parser.add_argument("--sweep", type=dict | None, default=None, help="ignored by fit")
+
+
+SEGMENT_CLI_KWARGS = {
+    "model_class": SegmentationModule,
+    "subclass_mode_model": True,
+    "datamodule_class": SegmentationDataModule,
+}
+
+
+def trains_segmenter(argv: list[str] | dict | None) -> bool:
+    """Whether a LightningCLI command line (or config dict) has a ``SegmentationModule`` for
+    its model: in the last ``-c``/``--config`` file or ``--model`` option that names one."""
+    if isinstance(argv, dict):
+        config = next((v for k, v in argv.items() if k in LIGHTNING_COMMANDS), argv)
+        model = config.get("model") if isinstance(config, dict) else None
+        return _is_segmenter(model)
+    argv = sys.argv[1:] if argv is None else argv
+    found = False
+    for index, arg in enumerate(argv):
+        key, equals, value = arg.partition("=")
+        if not equals and index + 1 < len(argv):
+            value = argv[index + 1]
+        if key in ("-c", "--config") and Path(value).is_file():
+            model = (yaml.safe_load(Path(value).read_text()) or {}).get("model")
+            if isinstance(model, dict) and "class_path" in model:
+                found = _is_segmenter(model)
+        elif key in ("--model", "--model.class_path"):
+            found = _is_segmenter(value)
+    return found
+
+
+def _is_segmenter(model) -> bool:
+    name = model.get("class_path", "") if isinstance(model, dict) else str(model or "")
+    return name.rsplit(".", 1)[-1] == SegmentationModule.__name__
+
+
 class ParseOnlyCLI(WBVSCLI):
     """Parses a command line (without a subcommand) and builds nothing; its ``parser`` then
     checks further command lines. Parse errors raise instead of exiting."""
@@ -101,8 +153,9 @@ def lightning_cli(argv: list[str] | dict | None = None, run: bool = True) -> WBV
     """Build (and by default run) the LightningCLI on ``argv`` (``fit -c ...``; default
     ``sys.argv``; or a config dict). With ``run=False`` ``argv`` has no subcommand and nothing
     is trained."""
-    return WBVSCLI(
-        **CLI_KWARGS,
+    segmenter = trains_segmenter(argv)
+    return (SegmentCLI if segmenter else WBVSCLI)(
+        **(SEGMENT_CLI_KWARGS if segmenter else CLI_KWARGS),
         # parse errors raise, so the command line turns them into one line (cli.main)
         parser_kwargs={"parser_mode": "omegaconf", "exit_on_error": False},
         save_config_kwargs={"overwrite": True},

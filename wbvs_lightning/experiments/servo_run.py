@@ -28,7 +28,7 @@ from ..servo.episodes import (
     load_episodes,
     resolve_episodes_path,
 )
-from ..servo.loop import DEFAULT_LOOP, LoopConfig, run_episode
+from ..servo.loop import DEFAULT_LOOP, LoopConfig, PredictedMasks, run_episode
 from ..sim.assets import AssetError, available_objects, load_objects, resolve_asset_root
 from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
 from .reports.servo import append_result, read_results, save_strip, write_reports
@@ -58,10 +58,14 @@ def checkpoint_run_name(checkpoint: str | Path) -> str:
     return path.stem
 
 
-def default_out(controller: str, episodes_file: str | Path, checkpoint=None) -> Path:
-    """``results/servo/<controller>[_<checkpoint's run name>]_<episodes stem>``."""
+def default_out(
+    controller: str, episodes_file: str | Path, checkpoint=None, masks: str = "simulator"
+) -> Path:
+    """``results/servo/<controller>[_<checkpoint's run name>]_<episodes stem>[_<masks>]``
+    (the masks' source unless the simulator's)."""
     run = f"_{checkpoint_run_name(checkpoint)}" if checkpoint is not None else ""
-    return Path("results/servo") / f"{controller}{run}_{Path(episodes_file).stem}"
+    source = "" if masks == "simulator" else f"_{masks}"
+    return Path("results/servo") / f"{controller}{run}_{Path(episodes_file).stem}{source}"
 
 
 def check_identity(out: Path, identity: dict) -> None:
@@ -105,13 +109,18 @@ def run_benchmark(
     fine: str = DEFAULT_FINE,
     handover_deg: float = HANDOVER_DEG,
     handover_m: float = HANDOVER_M,
+    masks: str = "simulator",
+    segmenter: str | Path | None = None,
 ) -> dict:
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
-    the first ``strips`` episodes of each object; rewrite the reports at the end. Everything is
-    checked before the first episode runs; the folder is locked while the run writes into it
-    (a second run into it stops, naming the first's process)."""
+    the first ``strips`` episodes of each object; rewrite the reports at the end. ``masks``: the
+    simulator's, or the ``segmenter``'s (``predicted``: the target image's too;
+    ``predicted-current``: the target keeps its given mask). Everything is checked before the
+    first episode runs; the folder is locked while the run writes into it (a second run into it
+    stops, naming the first's process)."""
     check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
+    predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
     check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)
     try:
@@ -125,6 +134,12 @@ def run_benchmark(
     learned = controller.coarse if isinstance(controller, HybridController) else controller
     if isinstance(learned, LearnedController):
         learned.check_camera(scene_config.fov_deg)
+    if predicted is not None:
+        if isinstance(learned, LearnedController) and learned.objects:
+            predicted.predictor.check_objects(learned.objects, f"the objects of {checkpoint}")
+        predicted.predictor.check_objects(
+            sorted({e.object_id for e in episodes}), f"the objects of {source.name}"
+        )
     identity = {
         "controller": controller.name,
         "checkpoint": None if checkpoint is None else str(checkpoint),
@@ -138,6 +153,12 @@ def run_benchmark(
         if isinstance(controller, HybridController)
         else None,
     }
+    if predicted is not None:  # (a folder of the simulator's masks records no such keys)
+        identity |= {
+            "masks": predicted.source,
+            "segmenter": str(segmenter),
+            "segmenter_sha256": sha256_of(Path(segmenter)),
+        }
     kinematics = PandaKinematics()
     check_joints(episodes, kinematics)
     with exclusive_lock(out / LOCK_FILE, f"the servo folder {out}"):
@@ -156,7 +177,7 @@ def run_benchmark(
             scene = scenes.setdefault(
                 episode.object_id, PandaScene(asset, scene_config, asset_root=asset_root)
             )
-            result = run_episode(episode, asset, scene, kinematics, controller, loop)
+            result = run_episode(episode, asset, scene, kinematics, controller, loop, predicted)
             append_result(csv_path, result)
             if episode.id in stripped:
                 save_strip(out / "trajectories" / f"episode_{episode.id:03d}.png", result)

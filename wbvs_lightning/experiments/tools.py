@@ -6,12 +6,14 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import pandas as pd
 import torch
 import yaml
 
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
 from ..files import check_writable
+from ..masks import MaskPredictor
 from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
 from ..servo.episodes import (
     CANDIDATES,
@@ -24,9 +26,11 @@ from ..servo.episodes import (
 )
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
 from ..sim.assets import available_objects, is_mesh_path, load_objects, resolve_asset_root
+from ..sim.clutter import ClutterConfig
 from ..sim.robot import PandaKinematics, RobotSceneConfig
 from ..sim.world import DEFAULT_RANGES
 from . import bench_data as data_benchmark
+from . import bench_segment as segment_benchmark
 from .bench_train import compare_variants, measure_training_throughput
 from .lightning import lightning_cli
 from .preview import save_contact_sheet
@@ -127,6 +131,46 @@ def bench_train(
         json_out.write_text(json.dumps(rates))
 
 
+def bench_segment(
+    *,
+    segmenter: str,
+    images: int = 120,
+    seed: int = 1000,
+    clutter: ClutterConfig = ClutterConfig(),
+    asset_root: str | None = None,
+    out: Path | None = None,
+) -> None:
+    """Print a segmenter's IoU per object and time per mask as the servo loop uses it.
+
+    Args:
+        segmenter: checkpoint of fit -c sweeps/segment.yaml.
+        images: fresh cluttered renders (image i shows object i mod objects).
+        seed: their stream (the banks' seeds are drawn from data.seed: another stream).
+        clutter: how they are drawn (default: the servo camera's 384 px, the banks' odds).
+        asset_root: folder of the YCB meshes.
+        out: also write the figures there as JSON.
+    """
+    if images < 1:
+        raise ValueError(f"--images={images} must be at least 1")
+    predictor = MaskPredictor.load(segmenter)
+    figures = segment_benchmark.measure(predictor, images, seed, clutter, asset_root)
+    rows = [
+        {"object": name, "IoU": iou, "found nowhere": figures["missed"][name]}
+        for name, iou in figures["iou"].items()
+    ]
+    rows.append({"object": "mean", "IoU": figures["miou"], "found nowhere": float("nan")})
+    formats = {"IoU": "{:.3f}", "found nowhere": "{:.2f}"}
+    print(markdown_table(pd.DataFrame(rows), formats, index=False))
+    print(
+        f"{images} images at {clutter.image_size} px: {figures['ms_per_mask']:.1f} ms per mask "
+        f"(median; mean {figures['ms_per_mask_mean']:.1f}), {torch.get_num_threads()} threads"
+    )
+    if out is not None:
+        check_writable(out.parent, "--out")
+        out.write_text(json.dumps(figures, indent=1))
+        print(f"wrote {out}")
+
+
 def report_training(
     names: list[str], runs_dir: Path = Path("runs"), out: Path = Path("results/training")
 ) -> None:
@@ -155,6 +199,8 @@ def servo(
     loop: LoopConfig = DEFAULT_LOOP,
     objects: list[str] | None = None,
     asset_root: str | None = None,
+    masks: str = "simulator",
+    segmenter: str | None = None,
 ) -> None:
     """Closed-loop servo benchmark of a controller over an episodes file.
 
@@ -171,8 +217,12 @@ def servo(
         loop: the servo loop's settings.
         objects: only these objects' episodes.
         asset_root: folder of the YCB meshes.
+        masks: simulator (the renderer's, the ceiling), predicted (the segmenter's on every
+            image) or predicted-current (the target image keeps the simulator's, as a mask a
+            user draws once).
+        segmenter: checkpoint of fit -c sweeps/segment.yaml, for predicted masks.
     """
-    out = out or default_out(controller, episodes, ckpt)
+    out = out or default_out(controller, episodes, ckpt, masks)
     run_benchmark(
         controller,
         episodes,
@@ -185,6 +235,8 @@ def servo(
         fine=fine,
         handover_deg=handover_deg,
         handover_m=handover_m,
+        masks=masks,
+        segmenter=segmenter,
     )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")
@@ -379,6 +431,7 @@ TOOLS = {
     "preview": preview,
     "bench-data": bench_data,
     "bench-train": bench_train,
+    "bench-segment": bench_segment,
     "report-training": report_training,
     "servo": servo,
     "make-episodes": make_episodes,

@@ -4,6 +4,7 @@ from .absolute import AbsolutePoseModule
 from .base import DivergenceError, RelativePoseModule
 from .equivariant import EquivariantModule
 from .rpr import RPRModule
+from .segmentation import SegmentationModule
 
 __all__ = [
     "AbsolutePoseModule",
@@ -11,4 +12,5 @@ __all__ = [
     "EquivariantModule",
     "RPRModule",
     "RelativePoseModule",
+    "SegmentationModule",
 ]

@@ -202,26 +202,41 @@ class RelativePoseModule(L.LightningModule):
 
     # -- optimisation ------------------------------------------------------------------------
     def configure_optimizers(self):
-        optimizer = self.optimizer_factory(self.parameters())
-        if self.lr_schedule == "constant" and self.warmup_steps == 0:
-            return optimizer
-        total = max(1, int(self.trainer.estimated_stepping_batches))
-        warmup = min(self.warmup_steps, total // 2)
-        cosine = self.lr_schedule == "cosine"
-        decay = max(1, round(self.cosine_fraction * (total - warmup)))
+        return warmup_schedule(
+            self.optimizer_factory(self.parameters()),
+            self.trainer,
+            self.lr_schedule,
+            self.warmup_steps,
+            self.cosine_fraction,
+        )
 
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            if not cosine or step < total - decay:
-                return 1.0
-            return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - (total - decay)) / decay)))
 
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": scheduler, "interval": "step"},
-        }
+def warmup_schedule(
+    optimizer: torch.optim.Optimizer,
+    trainer: L.Trainer,
+    lr_schedule: str,
+    warmup_steps: int,
+    cosine_fraction: float = 1.0,
+):
+    """Lightning's ``configure_optimizers`` answer: a linear warm-up over ``warmup_steps``,
+    then the rate held (``constant``) or a cosine to 0 over the last ``cosine_fraction`` of the
+    steps after the warm-up (``cosine``), stepped every optimiser step."""
+    if lr_schedule == "constant" and warmup_steps == 0:
+        return optimizer
+    total = max(1, int(trainer.estimated_stepping_batches))
+    warmup = min(warmup_steps, total // 2)
+    cosine = lr_schedule == "cosine"
+    decay = max(1, round(cosine_fraction * (total - warmup)))
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        if not cosine or step < total - decay:
+            return 1.0
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - (total - decay)) / decay)))
+
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+    return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
 
 class RegressionModule(RelativePoseModule):

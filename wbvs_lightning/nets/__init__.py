@@ -1,9 +1,10 @@
 """Pure ``nn.Module``s: feature extractor ``f``, feature transformers ``h``, the RPR and
-absolute-pose regressors."""
+absolute-pose regressors, the segmenter."""
 
 from .absolute import AbsolutePoseRegressor
 from .extractor import FeatureExtractor, backbones
 from .rpr import RelativePoseRegressor
+from .segmenter import Segmenter, UNet
 from .transformer import FeatureTransformer, GroupTransformer, MLPTransformer
 
 __all__ = [
@@ -14,4 +15,6 @@ __all__ = [
     "GroupTransformer",
     "MLPTransformer",
     "RelativePoseRegressor",
+    "Segmenter",
+    "UNet",
 ]

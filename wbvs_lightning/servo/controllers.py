@@ -108,8 +108,10 @@ class LearnedController(Controller):
         pair: PairConfig,
         name: str,
         K: np.ndarray | None = None,
+        objects: list[str] | None = None,
     ) -> None:
         self.estimator = PoseEstimator(model, render, pair)
+        self.objects = objects or []  # what the model was trained on (empty: not known)
         self.model, self.render, self.pair = self.estimator.model, render, pair
         self.name = name
         self.K = K
@@ -273,7 +275,7 @@ def make_controller(
         raise ValueError(
             f"{checkpoint} holds a {found}; controller {kind} needs {expected.__name__}"
         )
-    controller = LearnedController(model, render, pair, learned, K)
+    controller = LearnedController(model, render, pair, learned, K, run.objects)
     if kind == learned:
         return controller
     return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)

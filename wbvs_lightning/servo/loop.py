@@ -2,12 +2,13 @@
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 
 from ..geometry import transform_interpolate, transform_interpolate_geodesic, transform_points
+from ..masks import MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
 from ..sim.robot import PandaKinematics, PandaScene
@@ -68,6 +69,41 @@ class LoopConfig:
 
 
 DEFAULT_LOOP = LoopConfig()
+MASK_SOURCES = ("simulator", "predicted", "predicted-current")
+
+
+@dataclass
+class PredictedMasks:
+    """A segmenter's masks in place of the simulator's, as on a real camera: on every current
+    image, and on the target image unless ``keep_target`` (its mask then stays the one given,
+    as a user would draw it once for the one target image)."""
+
+    predictor: MaskPredictor
+    keep_target: bool = False
+
+    @classmethod
+    def of(cls, source: str, segmenter: str | None) -> "PredictedMasks | None":
+        """The masks of ``source`` (one of ``MASK_SOURCES``; ``simulator``: ``None``)."""
+        if source not in MASK_SOURCES:
+            raise ValueError(f"masks={source!r} must be one of {', '.join(MASK_SOURCES)}")
+        if source == "simulator":
+            if segmenter is not None:
+                raise ValueError(
+                    "--segmenter is given but --masks is simulator: add --masks predicted"
+                )
+            return None
+        if segmenter is None:
+            raise ValueError(
+                f"masks={source} needs --segmenter, a checkpoint of fit -c sweeps/segment.yaml"
+            )
+        return cls(MaskPredictor.load(segmenter), keep_target=source == "predicted-current")
+
+    @property
+    def source(self) -> str:
+        return "predicted-current" if self.keep_target else "predicted"
+
+    def apply(self, view: View, object_id: str) -> View:
+        return replace(view, mask=self.predictor.mask(view.rgb, object_id))
 
 
 @dataclass
@@ -92,6 +128,7 @@ class EpisodeResult:
     estimate_ms: float  # summed over the steps' controller calls
     coarse_estimate_ms: float  # the part of estimate_ms on coarse steps
     ik_ms: float  # summed over the steps' IK solves (back-offs included)
+    segment_ms: float  # summed over the current images' segmentation (0: the simulator's masks)
     views: list[View] = field(default_factory=list, repr=False)
     step_adds: list[float] = field(default_factory=list, repr=False)  # per view after target
 
@@ -174,20 +211,29 @@ def run_episode(
     kinematics: PandaKinematics,
     controller: Controller,
     config: LoopConfig = LoopConfig(),
+    masks: PredictedMasks | None = None,
 ) -> EpisodeResult:
     """Run one episode from its start joints; stops on a small final move, a lost object, an
     unreachable move (even backed off) or after ``config.max_steps`` steps. The episode's
     perturbation is staged in ``scene`` (current image ``k`` rendered as step ``k``) and its
-    intrinsics error given to the controller, which otherwise gets the camera's ``K``."""
+    intrinsics error given to the controller, which otherwise gets the camera's ``K``. With
+    ``masks``, the controller sees the segmenter's masks instead of the simulator's."""
     scene.stage(episode.perturbation)
     K = scene.config.K.double().numpy()
     intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
     controller.set_intrinsics(
         K if intrinsics is None else intrinsics.apply(K, scene.config.image_size)
     )
-    target = scene.render(np.asarray(episode.q_target))
+    timing = {"render": 0.0, "estimate": 0.0, "coarse": 0.0, "ik": 0.0, "segment": 0.0}
+
+    def segmented(view: View, target: bool = False) -> View:
+        if masks is None or (target and masks.keep_target):
+            return view
+        return masks.apply(view, episode.object_id)
+
+    target = segmented(scene.render(np.asarray(episode.q_target)), target=True)
     q = np.asarray(episode.q_start, dtype=np.float64)
-    current = scene.render(q, 0)
+    current = segmented(scene.render(q, 0))
     points = transform_points(
         torch.from_numpy(scene.T_world_object), torch.from_numpy(asset.points)
     )
@@ -217,11 +263,13 @@ def run_episode(
         started = time.perf_counter()
         view = scene.render(q, len(views) - 1)
         timing["render"] += time.perf_counter() - started
+        started = time.perf_counter()
+        view = segmented(view)
+        timing["segment"] += time.perf_counter() - started
         views.append(view)
         step_adds.append(add_of(view))
         return view
 
-    timing = {"render": 0.0, "estimate": 0.0, "coarse": 0.0, "ik": 0.0}
     for _ in range(config.max_steps):
         started = time.perf_counter()
         command = controller.command(current, target)
@@ -290,6 +338,7 @@ def run_episode(
         estimate_ms=1000 * timing["estimate"],
         coarse_estimate_ms=1000 * timing["coarse"],
         ik_ms=1000 * timing["ik"],
+        segment_ms=1000 * timing["segment"],
         views=views,
         step_adds=step_adds,
     )

@@ -69,6 +69,12 @@ def is_mesh_path(object_id: str) -> bool:
     return Path(object_id).suffix.lower() in MESH_SUFFIXES
 
 
+def object_id_of(entry: str) -> str:
+    """The id of a ``data.objects`` entry: a mesh file's stem, a views folder's name, else the
+    packaged id itself."""
+    return Path(entry).stem if is_mesh_path(entry) else Path(entry).name
+
+
 def _has_appearance(mesh) -> bool:
     """A texture image, or colours that are not all one."""
     visual = getattr(mesh, "visual", None)

@@ -33,6 +33,7 @@ from .world import (
     Perturbation,
     add_sensor_noise,
     noise_rng,
+    occluder_transform,
 )
 
 PANDA_ENV_VAR = "WBVS_PANDA_URDF"
@@ -481,7 +482,7 @@ class PandaScene:
             self._occluder = None
         occluder = None if perturbation is None else perturbation.occluder
         if occluder is not None:
-            self._occluder = _build_occluder(self._scene, occluder, self.config.fov_deg)
+            self._occluder = build_occluder(self._scene, occluder, self.config.fov_deg)
 
     def render(self, q: np.ndarray, step: int | None = None) -> View:
         """The wrist camera's view at joints ``q``: RGB, object mask, depth, OpenCV pose.
@@ -520,21 +521,11 @@ class PandaScene:
     def _place_occluder(self, T_world_cam: np.ndarray, step: int | None) -> None:
         import sapien
 
-        occluder = self.perturbation.occluder
-        point = None if step is None else occluder.image_point(step)
+        point = None if step is None else self.perturbation.occluder.image_point(step)
         if point is None:
             self._occluder.set_pose(_parked_pose())
             return
-        K = self.config.K.double().numpy()
-        pixel = np.array(
-            [point[0] * self.config.image_size, point[1] * self.config.image_size, 1.0]
-        )
-        in_camera = np.linalg.solve(K, pixel) * occluder.depth_m
-        c, s = math.cos(occluder.angle), math.sin(occluder.angle)
-        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        matrix = np.eye(4)
-        matrix[:3, :3] = T_world_cam[:3, :3] @ turn
-        matrix[:3, 3] = T_world_cam[:3, :3] @ in_camera + T_world_cam[:3, 3]
+        matrix = occluder_transform(self.perturbation.occluder, point, T_world_cam, self.config.K)
         self._occluder.set_pose(sapien.Pose(matrix))
 
 
@@ -544,7 +535,7 @@ def _parked_pose():
     return sapien.Pose(PARKED)
 
 
-def _build_occluder(scene, occluder: Occluder, fov_deg: float):
+def build_occluder(scene, occluder: Occluder, fov_deg: float):
     """A kinematic entity of the occluder's shape and size (its thickness along the image's
     axes; a capsule and a box are three and two times as long, along their x axis)."""
     import sapien

@@ -310,10 +310,16 @@ class ObjectRenderer:
         size = self.config.render_size
         if self.config.background == "black":
             return np.zeros((size, size, 3), dtype=np.uint8)
-        corner_colors = rng.uniform(0, 255, size=(2, 2, 3))
-        ramp = np.linspace(0.0, 1.0, size)
-        top = corner_colors[0, 0] + ramp[:, None] * (corner_colors[0, 1] - corner_colors[0, 0])
-        bottom = corner_colors[1, 0] + ramp[:, None] * (corner_colors[1, 1] - corner_colors[1, 0])
-        image = top[None] + ramp[:, None, None] * (bottom - top)[None]
-        image = image + rng.normal(0, 6, size=image.shape)
-        return np.clip(image, 0, 255).astype(np.uint8)
+        return random_background(rng, size)
+
+
+def random_background(rng: np.random.Generator, size: int) -> np.ndarray:
+    """A ``(size, size, 3)`` uint8 image: a bilinear ramp between four random colours, with
+    grain."""
+    corners = rng.uniform(0, 255, size=(2, 2, 3))
+    ramp = np.linspace(0.0, 1.0, size)
+    top = corners[0, 0] + ramp[:, None] * (corners[0, 1] - corners[0, 0])
+    bottom = corners[1, 0] + ramp[:, None] * (corners[1, 1] - corners[1, 0])
+    image = top[None] + ramp[:, None, None] * (bottom - top)[None]
+    image = image + rng.normal(0, 6, size=image.shape)
+    return np.clip(image, 0, 255).astype(np.uint8)

@@ -115,6 +115,24 @@ class Occluder:
         return self.width_fraction * 2 * self.depth_m * math.tan(math.radians(fov_deg) / 2)
 
 
+def occluder_transform(
+    occluder: Occluder, point: tuple[float, float], T_world_cam: np.ndarray, K
+) -> np.ndarray:
+    """``(4, 4)`` world pose of ``occluder`` seen at image point ``point`` (fractions of the
+    image's width and height) of the camera at OpenCV ``T_world_cam`` with intrinsics ``K``
+    ``(3, 3)`` (square image), ``depth_m`` in front of it, its long axis turned by ``angle``."""
+    K = np.asarray(K, np.float64)
+    size = 2 * K[0, 2]
+    in_camera = np.linalg.solve(K, [point[0] * size, point[1] * size, 1.0]) * occluder.depth_m
+    c, s = math.cos(occluder.angle), math.sin(occluder.angle)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rotation = np.asarray(T_world_cam, np.float64)[:3, :3]
+    matrix = np.eye(4)
+    matrix[:3, :3] = rotation @ turn
+    matrix[:3, 3] = rotation @ in_camera + np.asarray(T_world_cam, np.float64)[:3, 3]
+    return matrix
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """An RGB-D camera's noise: Gaussian RGB noise of ``rgb_sigma`` grey levels; depth noise of
@@ -304,12 +322,17 @@ def depth_edges(depth: np.ndarray, jump_m: float = EDGE_JUMP_M) -> np.ndarray:
     return edges
 
 
+def add_rgb_noise(rgb: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
+    """A noisy copy of a uint8 RGB image ``(H, W, 3)``: Gaussian, ``rgb_sigma`` grey levels."""
+    gaussian = rng.standard_normal(rgb.shape, dtype=np.float32)
+    return np.clip(rgb + (noise.rgb_sigma * gaussian + 0.5), 0, 255).astype(np.uint8)
+
+
 def add_sensor_noise(
     rgb: np.ndarray, depth: np.ndarray, noise: SensorNoise, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
     """Noisy copies of a uint8 RGB ``(H, W, 3)`` and a depth image ``(H, W)`` (metres, 0: none)."""
-    gaussian = rng.standard_normal(rgb.shape, dtype=np.float32)
-    noisy_rgb = np.clip(rgb + (noise.rgb_sigma * gaussian + 0.5), 0, 255).astype(np.uint8)
+    noisy_rgb = add_rgb_noise(rgb, noise, rng)
     valid = depth > 0
     scale = np.float32(noise.depth_k) * depth * depth
     noisy_depth = depth + rng.standard_normal(depth.shape, dtype=np.float32) * scale

@@ -67,8 +67,21 @@ def read_results(path: Path, repair: bool = False) -> list[dict]:
 
 
 def append_result(path: Path, result: EpisodeResult) -> None:
-    """Append one episode (writing the header first); each finished episode is on disk at once."""
+    """Append one episode (writing the header first); each finished episode is on disk at once.
+    A file of an older version's columns is first rewritten in today's (theirs kept, the new
+    ones empty or NaN)."""
     new = not path.is_file()
+    if not new:
+        with open(path, newline="") as handle:
+            header = handle.readline().strip()
+        if header != ",".join(CSV_FIELDS):
+            rows = read_results(path)
+            temporary = path.with_suffix(".csv.partial")
+            with open(temporary, "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
+                writer.writeheader()
+                writer.writerows(rows)
+            temporary.replace(path)
     with open(path, "a", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
         if new:
@@ -97,11 +110,12 @@ def _block(selected: list[dict]) -> dict:
     steps = sum(r["steps"] for r in selected)
     coarse = sum(r["stages"].count("C") for r in selected)
     per_step = {
-        key: sum(r[f"{key}_ms"] for r in selected) / max(steps, 1)
-        for key in ("render", "estimate", "ik")
+        key: sum(np.nan_to_num(r[f"{key}_ms"]) for r in selected) / max(steps, 1)
+        for key in ("render", "segment", "estimate", "ik")
     }
     coarse_estimate = sum(r["coarse_estimate_ms"] for r in selected) / max(coarse, 1)
-    step_ms = per_step["render"] + per_step["estimate"] + per_step["ik"]
+    sensing = per_step["render"] + per_step["segment"]
+    step_ms = sensing + per_step["estimate"] + per_step["ik"]
     return {
         "episodes": len(selected),
         **{f"pcs_{eps}": float(pcs(add, eps)) for eps in PCS_EPS},
@@ -123,11 +137,10 @@ def _block(selected: list[dict]) -> dict:
         "lost_object": sum(r["status"] == "lost_object" for r in selected),
         "converged": sum(r["status"] == "converged" for r in selected),
         "render_ms": per_step["render"],
+        "segment_ms": per_step["segment"],
         "estimate_ms": per_step["estimate"],
         "ik_ms": per_step["ik"],
-        "coarse_step_ms": (
-            per_step["render"] + coarse_estimate + per_step["ik"] if coarse else float("nan")
-        ),
+        "coarse_step_ms": (sensing + coarse_estimate + per_step["ik"] if coarse else float("nan")),
         "loop_hz": 1000.0 / step_ms if step_ms > 0 else float("nan"),
     }
 
@@ -135,7 +148,8 @@ def _block(selected: list[dict]) -> dict:
 def summarise(rows: list[dict]) -> dict:
     """Per object, per initial rotation band and overall: PCS_0.01/0.03/0.05, strict success,
     ADD and ADD-S, errors, steps, back-offs, failures and time per step (ms) with the loop
-    rate. ``coarse_step_ms`` is render + coarse estimate + IK of a coarse step."""
+    rate. ``coarse_step_ms`` is render (+ segmentation) + coarse estimate + IK of a coarse
+    step."""
     objects = sorted({r["object_id"] for r in rows})
     bands = {}
     for low, high in BANDS_DEG:
@@ -229,7 +243,8 @@ def write_reports(out: Path, rows: list[dict], controller: str) -> dict:
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     overall = summary["overall"]
     timing = (
-        f"Time per step (ms): render {overall['render_ms']:.1f}, estimate "
+        f"Time per step (ms): render {overall['render_ms']:.1f}, segmentation "
+        f"{overall['segment_ms']:.1f}, estimate "
         f"{overall['estimate_ms']:.1f}, IK {overall['ik_ms']:.1f}; loop "
         f"{overall['loop_hz']:.1f} Hz; a coarse step {overall['coarse_step_ms']:.1f} ms."
     )

@@ -1,0 +1,94 @@
+"""Masks from a segmenter: the object's class, stray pieces dropped, nothing when too little."""
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from torch import nn
+from torch.nn import functional as F
+
+from wbvs_lightning.masks import MaskPredictor
+from wbvs_lightning.models import SegmentationModule
+from wbvs_lightning.runs import RunError, load_segmenter
+
+
+class FixedLabels(nn.Module):
+    """Logits that answer ``labels`` ``(H, W)`` whatever the image."""
+
+    def __init__(self, labels: np.ndarray, classes: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.zeros(1))
+        self.logits = 10 * F.one_hot(torch.from_numpy(labels).long(), classes).permute(2, 0, 1)
+
+    def forward(self, images):
+        return self.logits[None].float().expand(len(images), -1, -1, -1) + self.weight
+
+
+def predictor_of(labels: np.ndarray) -> MaskPredictor:
+    module = SegmentationModule(
+        lambda classes: FixedLabels(labels, classes), ["box", "can"], image_size=64
+    )
+    return MaskPredictor(module)
+
+
+def test_the_mask_is_the_objects_class_without_stray_pieces():
+    labels = np.zeros((64, 64), np.uint8)
+    labels[10:30, 10:30] = 1  # the box
+    labels[50:52, 50:52] = 1  # stray box pixels on another object
+    labels[40:60, 5:25] = 2  # the can
+    predictor = predictor_of(labels)
+    image = np.zeros((64, 64, 3), np.uint8)
+    box = predictor.mask(image, "box")
+    assert box.sum() == 400 and box[10:30, 10:30].all()
+    assert predictor.mask(image, "can").sum() == 400
+    np.testing.assert_array_equal(predictor.masks(np.stack([image, image]), "box")[1], box)
+
+
+def test_an_object_cut_in_two_keeps_both_halves_and_too_little_is_nothing():
+    labels = np.zeros((64, 64), np.uint8)
+    labels[10:30, 10:18] = 1
+    labels[10:30, 22:30] = 1  # an occluder passes between
+    predictor = predictor_of(labels)
+    assert predictor.mask(np.zeros((64, 64, 3), np.uint8), "box").sum() == 320
+    speck = np.zeros((64, 64), np.uint8)
+    speck[5, 5] = 1
+    assert not predictor_of(speck).mask(np.zeros((64, 64, 3), np.uint8), "box").any()
+
+
+def test_the_logits_are_upsampled_to_the_image():
+    labels = np.zeros((64, 64), np.uint8)
+    labels[16:48, 16:48] = 2
+    mask = predictor_of(labels).mask(np.zeros((128, 128, 3), np.uint8), "can")
+    assert mask.shape == (128, 128)
+    assert abs(int(mask.sum()) - 64 * 64) <= 4 * 64  # the square at twice the size, +- its edge
+
+
+def test_an_unknown_object_is_refused_by_name():
+    predictor = predictor_of(np.zeros((64, 64), np.uint8))
+    with pytest.raises(ValueError, match=r"trained on \['box', 'can'\], not on \['drill'\]"):
+        predictor.mask(np.zeros((64, 64, 3), np.uint8), "drill")
+
+
+def test_a_trained_segmenter_loads_from_its_checkpoint_alone(segmenter_checkpoint):
+    module = load_segmenter(segmenter_checkpoint)
+    assert module.objects == ["003_cracker_box", "009_gelatin_box"] and module.image_size == 32
+    run = segmenter_checkpoint.parent.parent
+    metrics = (run / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"val/miou", "val/iou/003_cracker_box", "val/iou/background"} <= set(metrics)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    hparams = yaml.safe_load((run / "hparams.yaml").read_text())
+    assert hparams["objects"] == config["data"]["objects"]  # linked from the data
+    assert hparams["image_size"] == config["data"]["image_size"] == 32
+    masks = MaskPredictor(module).masks(np.zeros((2, 384, 384, 3), np.uint8), "009_gelatin_box")
+    assert masks.shape == (2, 384, 384) and masks.dtype == bool
+
+
+def test_a_pose_checkpoint_is_not_a_segmenter_and_back(segmenter_checkpoint, tmp_path):
+    from wbvs_lightning.runs import load_run
+
+    with pytest.raises(RunError, match="holds a segmenter, not a pose model"):
+        load_run(segmenter_checkpoint)
+    foreign = tmp_path / "pose.ckpt"
+    torch.save({"hyper_parameters": {"_class_path": "wbvs_lightning.models.RPRModule"}}, foreign)
+    with pytest.raises(RunError, match="holds a RPRModule, not a segmenter"):
+        load_segmenter(foreign)

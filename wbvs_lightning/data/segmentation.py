@@ -1,0 +1,310 @@
+"""Segmentation data: cluttered tabletop renders (``sim/clutter.py``) with per-pixel object
+labels, rendered once into a cached, locked bank, and their LightningDataModule."""
+
+import hashlib
+import json
+import multiprocessing
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+from torch.nn import functional as F
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from ..files import check_writable
+from ..recipe import DEFAULT_OBJECTS
+from ..sim.assets import ObjectAsset, available_objects, load_objects, resolve_asset_root
+from ..sim.clutter import ClutterConfig, ClutterRenderer
+from .sources import _COMPLETE, available_memory_bytes, build_folder_once
+
+SEGMENTATION_BANK_VERSION = 1
+CHUNK = 32  # images a bank-building worker renders per task
+SIZE_MULTIPLE = 8  # the segmenters' input sides divide by this (the U-Net's poolings)
+
+
+def input_size(height: int, width: int, size: int) -> tuple[int, int]:
+    """The segmenter's input ``(h, w)`` for an image of ``height x width``: its longer side
+    ``size``, the shorter scaled alike, both rounded to a multiple of ``SIZE_MULTIPLE``."""
+    scale = size / max(height, width)
+    return tuple(
+        max(SIZE_MULTIPLE, SIZE_MULTIPLE * round(side * scale / SIZE_MULTIPLE))
+        for side in (height, width)
+    )
+
+
+def reduce_rgb(rgb: np.ndarray, size: int) -> np.ndarray:
+    """uint8 images ``(B, H, W, 3)`` area-averaged to the segmenter's input (``input_size``),
+    uint8 ``(B, h, w, 3)``: what the bank stores and what inference feeds the net."""
+    height, width = rgb.shape[1:3]
+    shape = input_size(height, width, size)
+    if shape == (height, width):
+        return np.ascontiguousarray(rgb)
+    images = torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float()
+    reduced = F.interpolate(images, size=shape, mode="area")
+    return reduced.round_().clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+
+
+def reduce_labels(labels: np.ndarray, size: int) -> np.ndarray:
+    """uint8 labels ``(B, H, W)`` sampled at the input's pixel centres (``input_size``)."""
+    height, width = labels.shape[1:3]
+    shape = input_size(height, width, size)
+    if shape == (height, width):
+        return np.ascontiguousarray(labels)
+    rows = ((np.arange(shape[0]) + 0.5) * height / shape[0]).astype(np.int64)
+    columns = ((np.arange(shape[1]) + 0.5) * width / shape[1]).astype(np.int64)
+    return np.ascontiguousarray(labels[:, rows][:, :, columns])
+
+
+def images_to_tensor(rgb: np.ndarray) -> Tensor:
+    """uint8 ``(B, h, w, 3)`` to float ``(B, 3, h, w)`` in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float().div_(255)
+
+
+# one renderer per bank-building worker process (its SAPIEN scene is built once there)
+_WORKER_RENDERER: list[ClutterRenderer] = []
+
+
+def _render_images(task: tuple[ClutterRenderer, int, int, list[int]]) -> tuple[np.ndarray, ...]:
+    renderer, seed, size, indices = task
+    if not _WORKER_RENDERER:
+        _WORKER_RENDERER.append(renderer)
+    renderer = _WORKER_RENDERER[0]
+    rgb, labels = [], []
+    for index in indices:
+        image = renderer.render(index % len(renderer.objects), image_rng(seed, index))
+        rgb.append(image.rgb)
+        labels.append(image.labels)
+    return reduce_rgb(np.stack(rgb), size), reduce_labels(np.stack(labels), size)
+
+
+def image_rng(seed: int, index: int) -> np.random.Generator:
+    """Image ``index``'s random stream: each image is a function of ``(seed, index)`` alone, so
+    any number of processes build the same bank."""
+    return np.random.default_rng([seed, index, 0x5E6])
+
+
+class SegmentationBank:
+    """``images`` cluttered renders (image ``i`` shows labelled object ``i mod objects``),
+    reduced to ``image_size``, kept in ``cache_dir`` under a key of everything that sets them
+    (objects and distractor pool with their mesh contents, clutter settings, size, count,
+    seed), and built once (``build_folder_once``) by ``workers`` processes."""
+
+    def __init__(
+        self,
+        objects: list[ObjectAsset],
+        pool: list[ObjectAsset],
+        clutter: ClutterConfig,
+        image_size: int,
+        images: int,
+        seed: int,
+        cache_dir: str | os.PathLike,
+    ) -> None:
+        self.objects, self.pool, self.clutter = objects, pool, clutter
+        self.image_size, self.images, self.seed = image_size, images, seed
+        content = {
+            "version": SEGMENTATION_BANK_VERSION,
+            "objects": [(o.object_id, o.digest) for o in objects],
+            "pool": [(o.object_id, o.digest) for o in pool],
+            "clutter": asdict(clutter),
+            "image_size": image_size,
+            "images": images,
+            "seed": seed,
+        }
+        key = hashlib.sha1(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+        self.path = Path(cache_dir).expanduser() / f"segbank-{key}"
+        self._arrays: dict[str, np.ndarray] | None = None
+
+    @property
+    def is_complete(self) -> bool:
+        return (self.path / _COMPLETE).is_file()
+
+    def build(self, workers: int = 1, progress: bool = True) -> "SegmentationBank":
+        """Render the bank unless a complete one with the same key exists."""
+        if not self.is_complete:
+            check_writable(self.path.parent, "data.cache_dir")
+            pixels = self.images * self.image_size**2 * 4
+            if pixels > available_memory_bytes() / 2:
+                raise MemoryError(
+                    f"a segmentation bank of {self.images} images at {self.image_size} px needs "
+                    f"{pixels / 2**30:.1f} GiB of memory: use fewer data.train_images or a "
+                    "smaller data.image_size"
+                )
+            build_folder_once(
+                self.path, lambda partial: self._render_into(partial, workers, progress)
+            )
+        return self
+
+    def _render_into(self, partial: Path, workers: int, progress: bool) -> dict:
+        renderer = ClutterRenderer(self.objects, self.pool, self.clutter)
+        chunks = [
+            list(range(start, min(start + 32, self.images))) for start in range(0, self.images, 32)
+        ]
+        tasks = [(renderer, self.seed, self.image_size, chunk) for chunk in chunks]
+        bar = tqdm(total=self.images, desc="segmentation bank", disable=None if progress else True)
+        parts = []
+        if workers > 1:
+            context = multiprocessing.get_context("spawn")  # SAPIEN does not survive a fork
+            with context.Pool(workers) as pool:
+                for part in pool.imap(_render_images, tasks):
+                    parts.append(part)
+                    bar.update(len(part[0]))
+        else:
+            for task in tasks:
+                parts.append(_render_images(task))
+                bar.update(len(parts[-1][0]))
+            _WORKER_RENDERER.clear()
+        bar.close()
+        np.save(partial / "rgb.npy", np.concatenate([part[0] for part in parts]))
+        np.save(partial / "labels.npy", np.concatenate([part[1] for part in parts]))
+        return {
+            "objects": [o.object_id for o in self.objects],
+            "pool": [o.object_id for o in self.pool],
+            "images": self.images,
+            "image_size": self.image_size,
+            "clutter": asdict(self.clutter),
+        }
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Memory-mapped ``rgb`` ``(N, h, w, 3)`` and ``labels`` ``(N, h, w)`` (uint8)."""
+        if self._arrays is None:
+            if not self.is_complete:
+                raise RuntimeError(f"segmentation bank {self.path} is not built; call build()")
+            self._arrays = {
+                name: np.load(self.path / f"{name}.npy", mmap_mode="r")
+                for name in ("rgb", "labels")
+            }
+        return self._arrays
+
+
+class SegmentationDataset(Dataset):
+    """A bank's images as float ``image`` ``(3, h, w)`` in [0, 1] and long ``labels``
+    ``(h, w)``, held in memory."""
+
+    def __init__(self, bank: SegmentationBank) -> None:
+        arrays = bank.arrays
+        self.rgb = torch.from_numpy(np.array(arrays["rgb"]))
+        self.labels = torch.from_numpy(np.array(arrays["labels"]))
+
+    def __len__(self) -> int:
+        return len(self.rgb)
+
+    def __getitem__(self, index: int) -> dict[str, Tensor]:
+        image = self.rgb[index].permute(2, 0, 1).float().div_(255)
+        return {"image": image, "labels": self.labels[index].long()}
+
+
+class SegmentationDataModule(L.LightningDataModule):
+    """Cluttered, perturbed tabletop renders with per-pixel labels of ``objects``.
+
+    Args:
+        objects: the labelled objects (YCB ids or mesh files), class ``i + 1`` each; the pose
+            model they serve must be trained on the same.
+        distractors: other objects that stand around them unlabelled; ``None``: every other
+            object of the asset root.
+        asset_root: folder of the meshes (as ``PairDataModule``'s).
+        clutter: how images are drawn (camera, distractors, odds of each perturbation).
+        image_size: the segmenter's input (the renders' longer side reduced to it).
+        train_images, val_images: bank sizes (val: another seed, never trained on).
+        seed: the data (which images the banks hold and the training order).
+        bank_workers: processes that render a bank (each image is seeded alone, so any count
+            gives the same bank).
+    """
+
+    def __init__(
+        self,
+        objects: list[str] = DEFAULT_OBJECTS,
+        distractors: list[str] | None = None,
+        asset_root: str | None = None,
+        clutter: ClutterConfig = ClutterConfig(),
+        image_size: int = 128,
+        train_images: int = 3000,
+        val_images: int = 300,
+        batch_size: int = 16,
+        num_workers: int = 0,
+        bank_workers: int = 2,
+        seed: int = 0,
+        cache_dir: str = "runs/cache",
+    ) -> None:
+        super().__init__()
+        for key, value in [
+            ("train_images", train_images),
+            ("val_images", val_images),
+            ("batch_size", batch_size),
+            ("bank_workers", bank_workers),
+        ]:
+            if value < 1:
+                raise ValueError(f"data.{key}={value!r} must be at least 1")
+        if image_size < SIZE_MULTIPLE or image_size % SIZE_MULTIPLE:
+            raise ValueError(f"data.image_size={image_size} must be a multiple of {SIZE_MULTIPLE}")
+        self.save_hyperparameters()
+        self.assets = load_objects(list(objects), asset_root)
+        ids = {asset.object_id for asset in self.assets}
+        if distractors is None:
+            root = resolve_asset_root(asset_root)
+            distractors = [o for o in available_objects(root) if o not in ids]
+        self.pool = load_objects(list(distractors), asset_root) if distractors else []
+        self.clutter = clutter
+        self.image_size = image_size
+        self.cache_dir = Path(cache_dir)
+        check_writable(self.cache_dir, "data.cache_dir")
+        self.counts = {"train": train_images, "val": val_images}
+        self._datasets: dict[str, SegmentationDataset] = {}
+
+    @property
+    def object_ids(self) -> list[str]:
+        return [asset.object_id for asset in self.assets]
+
+    def bank(self, split: str) -> SegmentationBank:
+        seed = int(
+            np.random.default_rng([self.hparams.seed, 0x5E6, split == "val"]).integers(2**62)
+        )
+        return SegmentationBank(
+            self.assets,
+            self.pool,
+            self.clutter,
+            self.image_size,
+            self.counts[split],
+            seed,
+            self.cache_dir,
+        )
+
+    def prepare_data(self) -> None:
+        for split in self.counts:
+            self.bank(split).build(self.hparams.bank_workers)
+
+    def setup(self, stage: str | None = None) -> None:
+        for split in ("train", "val") if stage in (None, "fit") else ("val",):
+            if split not in self._datasets:
+                self._datasets[split] = SegmentationDataset(
+                    self.bank(split).build(self.hparams.bank_workers)
+                )
+
+    def _loader(self, split: str) -> DataLoader:
+        train = split == "train"
+        generator = torch.Generator().manual_seed(self.hparams.seed)
+        workers = self.hparams.num_workers
+        return DataLoader(
+            self._datasets[split],
+            batch_size=self.hparams.batch_size,
+            shuffle=train,
+            drop_last=train,
+            generator=generator if train else None,
+            num_workers=workers,
+            multiprocessing_context="spawn" if workers else None,
+            pin_memory=torch.cuda.is_available(),
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train")
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("val")
