@@ -1,6 +1,7 @@
 """Segmentation data: cluttered tabletop renders (``sim/clutter.py``) with per-pixel object
 labels, rendered once into a cached, locked bank, and their LightningDataModule."""
 
+import contextlib
 import hashlib
 import json
 import multiprocessing
@@ -65,15 +66,11 @@ def images_to_tensor(rgb: np.ndarray) -> Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float().div_(255)
 
 
-# one renderer per bank-building worker process (its SAPIEN scene is built once there)
-_WORKER_RENDERER: list[ClutterRenderer] = []
-
-
-def _render_images(task: tuple[ClutterRenderer, int, int, list[int]]) -> tuple[np.ndarray, ...]:
-    renderer, seed, size, indices = task
-    if not _WORKER_RENDERER:
-        _WORKER_RENDERER.append(renderer)
-    renderer = _WORKER_RENDERER[0]
+def _render_images(
+    renderer: ClutterRenderer, seed: int, size: int, indices: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Images ``indices`` of a bank (image ``i`` shows object ``i mod objects``), reduced to
+    ``size``: uint8 RGB ``(n, h, w, 3)`` and labels ``(n, h, w)``."""
     rgb, labels = [], []
     for index in indices:
         image = renderer.render(index % len(renderer.objects), image_rng(seed, index))
@@ -82,10 +79,29 @@ def _render_images(task: tuple[ClutterRenderer, int, int, list[int]]) -> tuple[n
     return reduce_rgb(np.stack(rgb), size), reduce_labels(np.stack(labels), size)
 
 
+# a bank-building worker process's renderer (its SAPIEN scene built once there), seed and size
+_WORKER: dict = {}
+
+
+def _start_worker(renderer: ClutterRenderer, seed: int, size: int) -> None:
+    _WORKER.update(renderer=renderer, seed=seed, size=size)
+
+
+def _render_in_worker(indices: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    return _render_images(_WORKER["renderer"], _WORKER["seed"], _WORKER["size"], indices)
+
+
 def image_rng(seed: int, index: int) -> np.random.Generator:
     """Image ``index``'s random stream: each image is a function of ``(seed, index)`` alone, so
     any number of processes build the same bank."""
     return np.random.default_rng([seed, index, 0x5E6])
+
+
+def other_objects(object_ids: list[str], asset_root: str | None = None) -> list[ObjectAsset]:
+    """Every object of the asset root but ``object_ids``: the default distractor pool."""
+    root = resolve_asset_root(asset_root)
+    others = [o for o in available_objects(root) if o not in object_ids]
+    return load_objects(others, asset_root) if others else []
 
 
 class SegmentationBank:
@@ -141,23 +157,21 @@ class SegmentationBank:
 
     def _render_into(self, partial: Path, workers: int, progress: bool) -> dict:
         renderer = ClutterRenderer(self.objects, self.pool, self.clutter)
-        chunks = [
-            list(range(start, min(start + 32, self.images))) for start in range(0, self.images, 32)
-        ]
-        tasks = [(renderer, self.seed, self.image_size, chunk) for chunk in chunks]
+        starts = range(0, self.images, CHUNK)
+        chunks = [list(range(start, min(start + CHUNK, self.images))) for start in starts]
         bar = tqdm(total=self.images, desc="segmentation bank", disable=None if progress else True)
         parts = []
-        if workers > 1:
-            context = multiprocessing.get_context("spawn")  # SAPIEN does not survive a fork
-            with context.Pool(workers) as pool:
-                for part in pool.imap(_render_images, tasks):
-                    parts.append(part)
-                    bar.update(len(part[0]))
-        else:
-            for task in tasks:
-                parts.append(_render_images(task))
-                bar.update(len(parts[-1][0]))
-            _WORKER_RENDERER.clear()
+        with contextlib.ExitStack() as stack:
+            if workers > 1:
+                context = multiprocessing.get_context("spawn")  # SAPIEN does not survive a fork
+                arguments = (renderer, self.seed, self.image_size)
+                pool = stack.enter_context(context.Pool(workers, _start_worker, arguments))
+                rendered = pool.imap(_render_in_worker, chunks)
+            else:
+                rendered = (_render_images(renderer, self.seed, self.image_size, c) for c in chunks)
+            for part in rendered:
+                parts.append(part)
+                bar.update(len(part[0]))
         bar.close()
         np.save(partial / "rgb.npy", np.concatenate([part[0] for part in parts]))
         np.save(partial / "labels.npy", np.concatenate([part[1] for part in parts]))
@@ -244,11 +258,10 @@ class SegmentationDataModule(L.LightningDataModule):
             raise ValueError(f"data.image_size={image_size} must be a multiple of {SIZE_MULTIPLE}")
         self.save_hyperparameters()
         self.assets = load_objects(list(objects), asset_root)
-        ids = {asset.object_id for asset in self.assets}
         if distractors is None:
-            root = resolve_asset_root(asset_root)
-            distractors = [o for o in available_objects(root) if o not in ids]
-        self.pool = load_objects(list(distractors), asset_root) if distractors else []
+            self.pool = other_objects(self.object_ids, asset_root)
+        else:
+            self.pool = load_objects(list(distractors), asset_root) if distractors else []
         self.clutter = clutter
         self.image_size = image_size
         self.cache_dir = Path(cache_dir)

@@ -6,9 +6,9 @@ import time
 
 import numpy as np
 
-from ..data.segmentation import image_rng
+from ..data.segmentation import image_rng, other_objects
 from ..masks import MaskPredictor
-from ..sim.assets import available_objects, load_objects, resolve_asset_root
+from ..sim.assets import load_objects
 from ..sim.clutter import ClutterConfig, ClutterRenderer
 
 
@@ -24,8 +24,7 @@ def measure(
     the image's resolution). Returns IoU per object (summed over its images' pixels), their
     mean, the share of images where the object was found nowhere, and ms per mask."""
     objects = load_objects(predictor.objects, asset_root)
-    root = resolve_asset_root(asset_root)
-    pool = load_objects([o for o in available_objects(root) if o not in predictor.objects])
+    pool = other_objects(predictor.objects, asset_root)
     renderer = ClutterRenderer(objects, pool, clutter)
     counts = np.zeros((len(objects), 2))  # intersection, union
     missed = np.zeros(len(objects))

@@ -444,9 +444,8 @@ class IBVSStage(FineStage):
     ) -> None:
         self.K = np.asarray(K, dtype=np.float64)
         self.gain, self.min_matches = gain, min_matches
-        self.matcher = _SiftMatcher(
-            ratio, contrast_threshold=0.04, min_object_px=0
-        )  # as in the paper
+        # as in the paper: SIFT on the image as it is, a far object not enlarged
+        self.matcher = _SiftMatcher(ratio, contrast_threshold=0.04, min_object_px=0)
 
     def matches(self, current: View, target: View) -> tuple[np.ndarray, np.ndarray] | None:
         """Inlier pixel pairs ``(N, 2)`` current, target; ``None`` if too few."""

@@ -16,16 +16,14 @@ import torch
 
 from ..geometry import intrinsics_from_fov, sample_camera_poses
 from .assets import ObjectAsset
-from .robot import build_occluder
+from .robot import build_occluder, set_light
 from .scene import (
     PARKED,
     ensure_render_environment,
-    light_frame,
     opencv_to_sapien_pose,
     random_background,
 )
 from .world import (
-    SCENE_AMBIENT,
     SCENE_DIRECTIONAL,
     SCENE_LIGHT_DIRECTION,
     TABLE_X,
@@ -117,6 +115,7 @@ class ClutterRenderer:
 
         scene = sapien.Scene()
         self._light = scene.add_directional_light(SCENE_LIGHT_DIRECTION, [SCENE_DIRECTIONAL] * 3)
+        self._default_light_pose = self._light.entity.pose
         config = self.config
         self._camera = scene.add_camera(
             "camera", config.image_size, config.image_size, math.radians(config.fov_deg), 0.01, 10
@@ -167,7 +166,8 @@ class ClutterRenderer:
         on_table = rng.random() < config.table_probability
         self._table.set_pose(sapien.Pose() if on_table else sapien.Pose(PARKED))
         self._table_material.set_base_color([*self._table_color(rng), 1.0])
-        self._set_light(rng, ranges)
+        light = draw_light(rng, ranges) if rng.random() < config.light_probability else None
+        set_light(self._scene, self._light, light, self._default_light_pose)
         occluder = (
             draw_occluder(rng, ranges) if rng.random() < config.occluder_probability else None
         )
@@ -195,20 +195,6 @@ class ClutterRenderer:
         if rng.random() < 0.5:
             return np.asarray(TABLE_COLOR)
         return rng.uniform(0.1, 0.9, size=3)
-
-    def _set_light(self, rng: np.random.Generator, ranges: DrawRanges) -> None:
-        import sapien
-
-        if rng.random() < self.config.light_probability:
-            light = draw_light(rng, ranges)
-            ambient, directional = light.colors()
-            direction = np.asarray(light.direction)
-        else:
-            ambient, directional = np.full(3, SCENE_AMBIENT), np.full(3, SCENE_DIRECTIONAL)
-            direction = np.asarray(SCENE_LIGHT_DIRECTION)
-        self._scene.set_ambient_light(ambient.tolist())
-        self._light.set_color(directional.tolist())
-        self._light.entity.set_pose(sapien.Pose(light_frame(direction)))
 
     def _picture(
         self,

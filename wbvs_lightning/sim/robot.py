@@ -492,7 +492,7 @@ class PandaScene:
         self.set_joints(q)
         perturbation = self.perturbation
         light = None if perturbation is None or step is None else perturbation.light
-        self._set_light(light)
+        set_light(self._scene, self._light, light, self._default_light_pose)
         pose = sapien_to_opencv_pose(self._camera.get_global_pose())
         if self._occluder is not None:
             self._place_occluder(pose, step)
@@ -504,19 +504,6 @@ class PandaScene:
                 rgb, depth, perturbation.noise, noise_rng(perturbation.seed, image)
             )
         return View(rgb, mask, depth, pose.astype(np.float32))
-
-    def _set_light(self, light: LightChange | None) -> None:
-        import sapien
-
-        if light is None:
-            self._scene.set_ambient_light([SCENE_AMBIENT] * 3)
-            self._light.set_color([SCENE_DIRECTIONAL] * 3)
-            self._light.entity.set_pose(self._default_light_pose)
-            return
-        ambient, directional = light.colors()
-        self._scene.set_ambient_light(ambient.tolist())
-        self._light.set_color(directional.tolist())
-        self._light.entity.set_pose(sapien.Pose(light_frame(np.asarray(light.direction))))
 
     def _place_occluder(self, T_world_cam: np.ndarray, step: int | None) -> None:
         import sapien
@@ -533,6 +520,23 @@ def _parked_pose():
     import sapien
 
     return sapien.Pose(PARKED)
+
+
+def set_light(scene, light, change: LightChange | None, default_pose) -> None:
+    """Light a scene with its one directional ``light``: the scene's own (``SCENE_AMBIENT``,
+    ``SCENE_DIRECTIONAL``, the entity at ``default_pose``) where ``change`` is ``None``, else
+    the changed light's ambient, colour and direction."""
+    import sapien
+
+    if change is None:
+        scene.set_ambient_light([SCENE_AMBIENT] * 3)
+        light.set_color([SCENE_DIRECTIONAL] * 3)
+        light.entity.set_pose(default_pose)
+        return
+    ambient, directional = change.colors()
+    scene.set_ambient_light(ambient.tolist())
+    light.set_color(directional.tolist())
+    light.entity.set_pose(sapien.Pose(light_frame(np.asarray(change.direction))))
 
 
 def build_occluder(scene, occluder: Occluder, fov_deg: float):
