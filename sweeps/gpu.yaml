@@ -27,4 +27,5 @@ data:
   test_pairs: 2048
   batch_size: 64
   num_workers: 8
+  bank_workers: 8  # 120,000 views: one process each renders 1/8 of them
   precompute_views: false  # 20,000 views x 7 objects at 224 px would not fit in memory

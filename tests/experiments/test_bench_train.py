@@ -11,12 +11,14 @@ from wbvs_lightning.experiments.bench_train import BenchmarkError, load_variants
 ROOT = Path(__file__).resolve().parents[2]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
 TINY = str(ROOT / "tests" / "fixtures" / "tiny.yaml")
-SHIPPED = ROOT / "sweeps" / "bench" / "train_speed.yaml"
+SHIPPED = sorted((ROOT / "sweeps" / "bench").glob("*.yaml"))
 
 
-@pytest.mark.parametrize("label", list(load_variants(SHIPPED)))
-def test_every_shipped_variant_instantiates(label, tmp_path):
-    overrides = load_variants(SHIPPED)[label].get("overrides", [])
+@pytest.mark.parametrize(
+    ("path", "label"), [(path, label) for path in SHIPPED for label in load_variants(path)]
+)
+def test_every_shipped_variant_instantiates(path, label, tmp_path):
+    overrides = load_variants(path)[label].get("overrides", [])
     cli = lightning_cli(["-c", MAIN, f"--data.cache_dir={tmp_path}", *overrides], run=False)
     assert cli.model.recipe == cli.datamodule.recipe
 

@@ -58,11 +58,14 @@ def test_it_fits_the_labels_of_a_fixed_batch():
     before = pair_error().mean()
     optimizer = torch.optim.Adam(module.parameters(), lr=3e-3)
     losses = []
-    for _ in range(40):
+    for _ in range(80):
         loss = module.training_step(batch, 0)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
         losses.append(loss.item())
     assert losses[-1] < 0.3 * losses[0]
-    assert pair_error().mean() < 0.6 * before  # batch statistics of the fitted batch (train mode)
+    # predict_pose embeds the two images apart, so it is judged with the running statistics,
+    # by now those of the fitted batch (0.07-0.18 of `before` over seeds 0-3 on one machine)
+    module.eval()
+    assert pair_error().mean() < 0.4 * before

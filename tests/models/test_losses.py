@@ -148,3 +148,29 @@ def test_warmup_stable_decay_schedule():
     assert all(s >= c - 1e-9 for s, c in zip(stable, cosine, strict=True))
     with pytest.raises(ValueError, match="model.cosine_fraction"):
         EquivariantModule(extractor, cosine_fraction=0.0)
+
+
+def test_the_auxiliary_rotation_loss_trains_the_trunk_and_stays_out_of_the_paper_loss():
+    torch.manual_seed(0)
+    extractor = FeatureExtractor(feature_dim=12, backbone="mobilenet_v3_small", hidden_dim=8)
+    plain = EquivariantModule(extractor, GroupTransformer, batch_pairs=True)
+    assert not any(key.startswith("aux_regressor") for key in plain.state_dict())
+    with pytest.raises(ValueError, match="model.aux_rotation_weight"):
+        EquivariantModule(extractor, GroupTransformer, aux_rotation_weight=-1.0)
+
+    module = EquivariantModule(
+        extractor, GroupTransformer, batch_pairs=True, aux_rotation_weight=2.0
+    )
+    logged = {}
+    module.log_dict = lambda values, **kwargs: logged.update(values)
+    module.log_per_object = lambda *args, **kwargs: None
+    module.check_loss = lambda loss: None
+    batch = _batch_of_views([0, 1, 0, 1])
+    batch["image_src"], batch["image_tar"] = torch.rand(2, 4, 3, 32, 32)
+    loss = module.training_step(batch, 0)
+    aux = logged["train/aux_rotation"]
+    assert 0 < aux.item() <= 1  # 1 - <q, q*>^2
+    assert loss.item() == pytest.approx((logged["train/paper_loss"] + 2.0 * aux).item(), rel=1e-5)
+    trunk = next(module.extractor.trunk.parameters())
+    (gradient,) = torch.autograd.grad(aux, trunk)
+    assert gradient.abs().sum() > 0  # the regressor's loss reaches the trunk

@@ -19,6 +19,7 @@ from wbvs_lightning.nets import (
     RelativePoseRegressor,
     backbones,
 )
+from wbvs_lightning.nets.extractor import standardize_foreground
 from wbvs_lightning.nets.transformer import polar_factor
 
 
@@ -95,6 +96,27 @@ def test_imagenet_weights_go_through_torchvision_loading(monkeypatch):
     extractor = FeatureExtractor(weights="imagenet")
     assert calls == [torchvision.models.ResNet18_Weights.IMAGENET1K_V1]
     assert torch.equal(extractor.trunk.conv1.weight, reference["conv1.weight"])
+
+
+def test_per_image_normalization_removes_each_images_brightness_and_colour_cast():
+    generator = torch.Generator().manual_seed(0)
+    images = torch.rand(3, 3, 16, 16, generator=generator) * 0.8 + 0.1
+    images[:, :, :4] = 0  # a masked background
+    standard = standardize_foreground(images)
+    foreground = standard[:, :, 4:]
+    assert torch.allclose(foreground.mean((2, 3)), torch.zeros(3, 3), atol=1e-5)
+    assert torch.allclose(foreground.std((2, 3), unbiased=False), torch.ones(3, 3), atol=1e-3)
+    assert (standard[:, :, :4] == 0).all()
+    # another light: each channel scaled and offset on the object alone
+    gain, offset = torch.tensor([0.5, 1.4, 0.9]).view(1, 3, 1, 1), 0.05
+    relit = images.clone()
+    relit[:, :, 4:] = images[:, :, 4:] * gain + offset
+    assert torch.allclose(standardize_foreground(relit), standard, atol=1e-3)
+    extractor = FeatureExtractor(feature_dim=6, hidden_dim=8, input_normalization="per_image")
+    extractor.eval()
+    assert torch.allclose(extractor(relit), extractor(images), atol=1e-3)
+    with pytest.raises(ValueError, match="input_normalization"):
+        FeatureExtractor(input_normalization="batch")
 
 
 def test_mlp_transformer_is_residual():

@@ -443,7 +443,7 @@ def test_summary_reports_every_metric(tmp_path, episodes):
     overall = summary["overall"]
     for key in ("pcs_0.01", "pcs_0.03", "pcs_0.05", "strict_success", "add_s_mean", "backoffs"):
         assert key in overall
-    assert overall["strict_success"] == 1.0 and overall["add_s_mean"] <= overall["add_mean"]
+    assert overall["strict_success"] == 1.0 and overall["add_s_mean"] <= overall["add_mean"] + 1e-9
     assert overall["render_ms"] > 0 and overall["ik_ms"] > 0 and overall["loop_hz"] > 0
     bands = summary["per_band_deg"]
     assert sum(block["episodes"] for block in bands.values()) == 3

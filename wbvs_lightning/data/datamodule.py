@@ -148,6 +148,8 @@ class PairDataModule(L.LightningDataModule):
             vary the data.
         num_workers: DataLoader worker processes, started with ``spawn`` (SAPIEN cannot survive
             a fork after rendering).
+        bank_workers: processes that render a bank (each view is seeded alone, so any count
+            gives the same bank bit for bit).
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process
             and keep them in memory (uint8, ``4 * image_size**2`` bytes a view; refused beyond
             half the available memory), so that a pair costs two look-ups instead of two warps
@@ -169,6 +171,7 @@ class PairDataModule(L.LightningDataModule):
         eval_views_per_object: int = 100,
         batch_size: int = 32,
         num_workers: int = 0,
+        bank_workers: int = 2,
         seed: int = 0,
         cache_dir: str = "runs/cache",
         precompute_views: bool = False,
@@ -191,6 +194,8 @@ class PairDataModule(L.LightningDataModule):
             )
         if num_workers < 0:
             raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
+        if bank_workers < 1:
+            raise ValueError(f"data.bank_workers={bank_workers!r} must be at least 1")
         self.save_hyperparameters()
         self.folders = [read_views_folder(folder) for folder in objects] if mode == "folder" else []
         self.assets = [] if mode == "folder" else load_objects(list(objects), asset_root)
@@ -225,7 +230,8 @@ class PairDataModule(L.LightningDataModule):
     def split_seed(self, split: str) -> int:
         return int(np.random.default_rng([self.seed, SPLITS[split]]).integers(2**62))
 
-    def _source(self, split: str) -> OnlineSource | ViewBank | FolderSource:
+    def source(self, split: str) -> OnlineSource | ViewBank | FolderSource:
+        """Where the split's views come from (a bank is not built here: ``build`` it)."""
         if self.mode == "online":
             return OnlineSource(self.assets, self.render)
         if self.mode == "folder":
@@ -255,13 +261,13 @@ class PairDataModule(L.LightningDataModule):
             trainer = getattr(self, "trainer", None)
             stage = trainer.state.fn.value if trainer is not None and trainer.state.fn else None
             for split in self._splits_for(stage):
-                self._source(split).build()
+                self.source(split).build(self.hparams.bank_workers)
 
     def dataset(self, split: str) -> PairDataset:
         if split not in self._datasets:
-            source = self._source(split)
+            source = self.source(split)
             if isinstance(source, ViewBank):
-                source.build()
+                source.build(self.hparams.bank_workers)
             self._datasets[split] = PairDataset(
                 source,
                 self.pair,

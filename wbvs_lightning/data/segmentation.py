@@ -1,10 +1,9 @@
 """Segmentation data: cluttered tabletop renders (``sim/clutter.py``) with per-pixel object
 labels, rendered once into a cached, locked bank, and their LightningDataModule."""
 
-import contextlib
+import functools
 import hashlib
 import json
-import multiprocessing
 import os
 from dataclasses import asdict
 from pathlib import Path
@@ -22,9 +21,9 @@ from ..recipe import DEFAULT_OBJECTS
 from ..sim.assets import ObjectAsset, available_objects, load_objects, resolve_asset_root
 from ..sim.clutter import ClutterConfig, ClutterRenderer
 from .sources import _COMPLETE, available_memory_bytes, build_folder_once
+from .workers import index_chunks, map_with_renderer, useful_workers
 
 SEGMENTATION_BANK_VERSION = 1
-CHUNK = 32  # images a bank-building worker renders per task
 SIZE_MULTIPLE = 8  # the segmenters' input sides divide by this (the U-Net's poolings)
 
 
@@ -67,7 +66,7 @@ def images_to_tensor(rgb: np.ndarray) -> Tensor:
 
 
 def _render_images(
-    renderer: ClutterRenderer, seed: int, size: int, indices: list[int]
+    renderer: ClutterRenderer, indices: range, seed: int, size: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Images ``indices`` of a bank (image ``i`` shows object ``i mod objects``), reduced to
     ``size``: uint8 RGB ``(n, h, w, 3)`` and labels ``(n, h, w)``."""
@@ -77,18 +76,6 @@ def _render_images(
         rgb.append(image.rgb)
         labels.append(image.labels)
     return reduce_rgb(np.stack(rgb), size), reduce_labels(np.stack(labels), size)
-
-
-# a bank-building worker process's renderer (its SAPIEN scene built once there), seed and size
-_WORKER: dict = {}
-
-
-def _start_worker(renderer: ClutterRenderer, seed: int, size: int) -> None:
-    _WORKER.update(renderer=renderer, seed=seed, size=size)
-
-
-def _render_in_worker(indices: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    return _render_images(_WORKER["renderer"], _WORKER["seed"], _WORKER["size"], indices)
 
 
 def image_rng(seed: int, index: int) -> np.random.Generator:
@@ -157,21 +144,14 @@ class SegmentationBank:
 
     def _render_into(self, partial: Path, workers: int, progress: bool) -> dict:
         renderer = ClutterRenderer(self.objects, self.pool, self.clutter)
-        starts = range(0, self.images, CHUNK)
-        chunks = [list(range(start, min(start + CHUNK, self.images))) for start in starts]
+        render = functools.partial(_render_images, seed=self.seed, size=self.image_size)
         bar = tqdm(total=self.images, desc="segmentation bank", disable=None if progress else True)
         parts = []
-        with contextlib.ExitStack() as stack:
-            if workers > 1:
-                context = multiprocessing.get_context("spawn")  # SAPIEN does not survive a fork
-                arguments = (renderer, self.seed, self.image_size)
-                pool = stack.enter_context(context.Pool(workers, _start_worker, arguments))
-                rendered = pool.imap(_render_in_worker, chunks)
-            else:
-                rendered = (_render_images(renderer, self.seed, self.image_size, c) for c in chunks)
-            for part in rendered:
-                parts.append(part)
-                bar.update(len(part[0]))
+        for part in map_with_renderer(
+            render, renderer, index_chunks(self.images), useful_workers(workers, self.images)
+        ):
+            parts.append(part)
+            bar.update(len(part[0]))
         bar.close()
         np.save(partial / "rgb.npy", np.concatenate([part[0] for part in parts]))
         np.save(partial / "labels.npy", np.concatenate([part[1] for part in parts]))

@@ -1,5 +1,6 @@
 """Where views come from: rendered on demand (``online``) or from a cached bank (``bank``)."""
 
+import functools
 import hashlib
 import json
 import os
@@ -14,10 +15,11 @@ from tqdm import tqdm
 from ..files import check_writable, exclusive_lock
 from ..recipe import PairConfig, RenderConfig, View
 from ..sim.assets import ObjectAsset
-from ..sim.scene import ObjectRenderer
+from ..sim.scene import Light, ObjectRenderer
 from .pairs import camera_angles, draw_pair_indices, pick_in_range, prepare_views
+from .workers import index_chunks, map_with_renderer, useful_workers
 
-BANK_FORMAT_VERSION = 1
+BANK_FORMAT_VERSION = 2  # 2: each view seeded alone (1: one stream for the whole bank)
 _COMPLETE = "complete.json"
 
 
@@ -61,13 +63,10 @@ def bank_key(
     objects: list[ObjectAsset], render: RenderConfig, views_per_object: int, seed: int
 ) -> str:
     """Hash of everything that determines a bank's images."""
-    settings = render.to_dict()
-    if not settings["lights"]:
-        del settings["lights"]  # the banks made before the setting existed
     content = {
         "version": BANK_FORMAT_VERSION,
         "objects": [(o.object_id, o.digest) for o in objects],
-        "render": settings,
+        "render": render.to_dict(),
         "views_per_object": views_per_object,
         "seed": seed,
     }
@@ -162,6 +161,31 @@ def build_folder_once(path: Path, write: Callable[[Path], dict]) -> None:
             raise
 
 
+def view_rng(seed: int, object_index: int, view_index: int) -> np.random.Generator:
+    """A bank view's random stream: each view is a function of ``(seed, object, index)`` alone."""
+    return np.random.default_rng([seed, object_index, view_index, 0xBA7C])
+
+
+def _render_views(
+    renderer: ObjectRenderer, task: tuple[int, range, list[Light | None]], seed: int
+) -> dict[str, np.ndarray]:
+    """Bank views ``indices`` of one object, view ``i`` under ``lights[i % len(lights)]``, as the
+    bank's arrays: ``rgb``, ``mask``, ``depth`` (float16) and ``T_world_cam``."""
+    object_index, indices, lights = task
+    views = [
+        renderer.sample_view(
+            object_index, view_rng(seed, object_index, i), light=lights[i % len(lights)]
+        )
+        for i in indices
+    ]
+    return {
+        "rgb": np.stack([v.rgb for v in views]),
+        "mask": np.stack([v.mask for v in views]),
+        "depth": np.stack([v.depth for v in views]).astype(np.float16),
+        "T_world_cam": np.stack([v.T_world_cam for v in views]),
+    }
+
+
 class ViewBank:
     """``views_per_object`` views of each object, rendered once into ``cache_dir`` and reused
     while their key (render config, objects and their mesh contents, count, seed) matches.
@@ -195,12 +219,15 @@ class ViewBank:
     def is_complete(self) -> bool:
         return (self.path / _COMPLETE).is_file()
 
-    def build(self, progress: bool = True) -> "ViewBank":
-        """Render the bank unless a complete one with the same key exists."""
+    def build(self, workers: int = 1, progress: bool = True) -> "ViewBank":
+        """Render the bank unless a complete one with the same key exists, in ``workers``
+        processes (any count renders the same bank: each view is seeded alone)."""
         if not self.is_complete:
             check_writable(self.path.parent, "data.cache_dir")
             self.check_size()
-            build_folder_once(self.path, lambda partial: self._render_into(partial, progress))
+            build_folder_once(
+                self.path, lambda partial: self._render_into(partial, workers, progress)
+            )
         return self
 
     def check_size(self) -> None:
@@ -219,33 +246,43 @@ class ViewBank:
                 "views (data.views_per_object) or smaller images (data.render.image_size)"
             )
 
-    def _render_into(self, partial: Path, progress: bool) -> dict:
+    def _render_into(self, partial: Path, workers: int, progress: bool) -> dict:
         renderer = ObjectRenderer(self.objects, self.render_config)
-        rng = np.random.default_rng([self.seed, 0xBA7C])
-        for object_index, asset in enumerate(self.objects):
-            count = self.render_config.shared_lights
-            lights = [renderer.draw_light(rng) for _ in range(count)] or [None]
-            views = [
-                renderer.sample_view(object_index, rng, light=lights[i % len(lights)])
-                for i in tqdm(
-                    range(self.views_per_object),
-                    desc=f"bank {asset.object_id}",
-                    disable=None if progress else True,  # None: only on a terminal
-                    leave=False,
-                )
-            ]
-            folder = partial / asset.object_id
-            folder.mkdir()
-            np.save(folder / "rgb.npy", np.stack([v.rgb for v in views]))
-            np.save(folder / "mask.npy", np.stack([v.mask for v in views]))
-            np.save(folder / "depth.npy", np.stack([v.depth for v in views]).astype(np.float16))
-            np.save(folder / "T_world_cam.npy", np.stack([v.T_world_cam for v in views]))
+        lights = [self._shared_lights(renderer, index) for index in range(len(self.objects))]
+        tasks = [
+            (object_index, indices, lights[object_index])
+            for object_index in range(len(self.objects))
+            for indices in index_chunks(self.views_per_object)
+        ]
+        render = functools.partial(_render_views, seed=self.seed)
+        total = len(self.objects) * self.views_per_object
+        bar = tqdm(total=total, desc="bank", disable=None if progress else True)
+        parts: list[dict[str, np.ndarray]] = []
+        for (object_index, indices, _), part in zip(
+            tasks,
+            map_with_renderer(render, renderer, tasks, useful_workers(workers, total)),
+            strict=True,
+        ):
+            parts.append(part)
+            bar.update(len(indices))
+            if indices.stop == self.views_per_object:  # the object's last views
+                folder = partial / self.objects[object_index].object_id
+                folder.mkdir()
+                for name in parts[0]:
+                    np.save(folder / f"{name}.npy", np.concatenate([p[name] for p in parts]))
+                parts = []
+        bar.close()
         return {
             "key": self.key,
             "objects": [o.object_id for o in self.objects],
             "views_per_object": self.views_per_object,
             "render": self.render_config.to_dict(),
         }
+
+    def _shared_lights(self, renderer: ObjectRenderer, object_index: int) -> list[Light | None]:
+        """The object's ``render.lights`` shared lights (``[None]``: each view its own)."""
+        rng = np.random.default_rng([self.seed, object_index, 0x1167])
+        return [renderer.draw_light(rng) for _ in range(self.render_config.shared_lights)] or [None]
 
     @property
     def arrays(self) -> list[dict[str, np.ndarray]]:

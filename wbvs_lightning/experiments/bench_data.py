@@ -1,7 +1,9 @@
 """Data throughput: rendered pairs per second, online and from a bank (a benchmark, not a test)."""
 
+import hashlib
 import tempfile
 import time
+from pathlib import Path
 
 from torch.utils.data import DataLoader
 
@@ -70,4 +72,46 @@ def run(
                         f"{rate:7.1f} pairs/s{bank}",
                         flush=True,
                     )
+    return rows
+
+
+def folder_digest(folder: Path) -> str:
+    """sha256 of every ``.npy`` file under ``folder``, in the order of their paths."""
+    digest = hashlib.sha256()
+    for path in sorted(folder.rglob("*.npy")):
+        digest.update(str(path.relative_to(folder)).encode())
+        with open(path, "rb") as file:
+            while block := file.read(1 << 24):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def time_bank_builds(fit_args: list[str], workers: list[int]) -> list[dict]:
+    """Build the train and val banks of the fit ``fit_args`` into a fresh temporary cache once
+    per worker count; each row holds the seconds and views of each split and its files' digest
+    (equal digests: the counts built the same banks)."""
+    from .lightning import lightning_cli
+
+    rows = []
+    for count in workers:
+        with tempfile.TemporaryDirectory() as cache:
+            arguments = [*fit_args, f"--data.cache_dir={cache}", f"--data.bank_workers={count}"]
+            data = lightning_cli(arguments, run=False).datamodule
+            if data.mode != "bank":
+                raise ValueError(f"bench-bank needs data.mode=bank (this fit's is {data.mode!r})")
+            row: dict = {"workers": count}
+            for split in ("train", "val"):
+                bank = data.source(split)
+                start = time.perf_counter()
+                bank.build(count, progress=False)
+                row[f"{split}_s"] = time.perf_counter() - start
+                row[f"{split}_views"] = len(bank.objects) * bank.views_per_object
+                row[f"{split}_digest"] = folder_digest(bank.path)[:16]
+            print(
+                f"workers={count}  train {row['train_s']:.1f} s ({row['train_views']} views)  "
+                f"val {row['val_s']:.1f} s ({row['val_views']} views)  "
+                f"digests {row['train_digest']} {row['val_digest']}",
+                flush=True,
+            )
+            rows.append(row)
     return rows

@@ -82,6 +82,30 @@ def bench_data(
     data_benchmark.run(sizes, objects, pairs, workers, views_per_object)
 
 
+def bench_bank(
+    fit_args: list[str] = [],  # noqa: B006
+    workers: list[int] = [1, 2],  # noqa: B006
+) -> None:
+    """Print how long a fit's train and val banks take to build in a fresh temporary cache,
+    with each count of ``data.bank_workers``, and their files' digests (the same for every
+    count: each view is seeded alone).
+
+    Args:
+        fit_args: the fit's LightningCLI arguments, given after ``--``
+            (``bench-bank --workers 1 2 -- -c sweeps/centering.yaml``).
+        workers: the worker counts measured, in turn.
+    """
+    if not fit_args:
+        raise ValueError(
+            "bench-bank needs the fit's arguments after -- (e.g. -- -c sweeps/centering.yaml)"
+        )
+    if min(workers, default=0) < 1:
+        raise ValueError(f"--workers {workers} must name counts of at least 1")
+    rows = data_benchmark.time_bank_builds(fit_args, workers)
+    if len({(row["train_digest"], row["val_digest"]) for row in rows}) > 1:
+        raise RuntimeError("the worker counts built different banks: report this as a bug")
+
+
 def bench_train(
     fit_args: list[str] = [],  # noqa: B006
     steps: int = 20,
@@ -430,6 +454,7 @@ def report_sweep(sweeps: list[Path], out: Path = Path("results/ablations")) -> N
 TOOLS = {
     "preview": preview,
     "bench-data": bench_data,
+    "bench-bank": bench_bank,
     "bench-train": bench_train,
     "bench-segment": bench_segment,
     "report-training": report_training,

@@ -7,8 +7,15 @@ from torch import Tensor
 
 from ..geometry import poses_to_relative, quaternion_angle, rotation_angle, transform_to_pose7
 from ..inference import InferenceConfig, estimate_relative_pose
-from ..nets import FeatureExtractor, FeatureTransformer, GroupTransformer, MLPTransformer
+from ..nets import (
+    FeatureExtractor,
+    FeatureTransformer,
+    GroupTransformer,
+    MLPTransformer,
+    RelativePoseRegressor,
+)
 from .base import RelativePoseModule
+from .rpr import relative_pose_loss
 
 
 def pose_magnitude(pose: Tensor, translation_weight: float) -> Tensor:
@@ -79,6 +86,12 @@ class EquivariantModule(RelativePoseModule):
             (``batch_to_image_pairs``: about ``4B^2 / objects`` pairs from the same ``2B``
             images) instead of the batch's ``B`` given pairs. Beyond the paper: the same loss,
             more pairs per forward pass.
+        aux_rotation_weight: weight of an auxiliary training loss (beyond the paper; 0: none):
+            a small regressor (``RelativePoseRegressor``) must tell each pair's relative
+            rotation from its two features, ``1 - <q, q*>^2``, so that the trunk is pushed to
+            see what the pair's ``p`` says (e.g. a can's turn about its axis). It is trained
+            on the same ``p`` as ``L_equi``, never used at inference, and kept out of
+            ``train/paper_loss`` (``L_equi + lambda L_geo``).
         **kwargs: optimiser, schedule and shared settings of ``RelativePoseModule``.
     """
 
@@ -91,11 +104,14 @@ class EquivariantModule(RelativePoseModule):
         translation_weight: float = 1.0,
         inference: InferenceConfig = InferenceConfig(),
         batch_pairs: bool = False,
+        aux_rotation_weight: float = 0.0,
         **kwargs,
     ) -> None:
         super().__init__(**kwargs)
         if lambda_geo < 0:
             raise ValueError(f"model.lambda_geo={lambda_geo!r} must be >= 0")
+        if aux_rotation_weight < 0:
+            raise ValueError(f"model.aux_rotation_weight={aux_rotation_weight!r} must be >= 0")
         if geo_scale <= 0:
             raise ValueError(
                 f"model.geo_scale={geo_scale!r} must be > 0 (the paper's c is non-zero)"
@@ -119,6 +135,10 @@ class EquivariantModule(RelativePoseModule):
         self.translation_weight = translation_weight
         self.inference = inference
         self.batch_pairs = batch_pairs
+        self.aux_rotation_weight = aux_rotation_weight
+        self.aux_regressor = (
+            RelativePoseRegressor(extractor.feature_dim) if aux_rotation_weight > 0 else None
+        )
 
     def features(self, images: Tensor) -> Tensor:
         return self.transformer.embed(self.extractor(images))
@@ -139,13 +159,20 @@ class EquivariantModule(RelativePoseModule):
         equi = equivariance_loss(f_tar, transformed)
         magnitude = pose_magnitude(pose, self.translation_weight)
         geo = geodesic_loss(f_src, transformed, magnitude, self.geo_scale)
-        loss = equi + self.lambda_geo * geo
+        loss = paper_loss = equi + self.lambda_geo * geo
+        extra = {}
+        if self.aux_regressor is not None:
+            aux, _ = relative_pose_loss(self.aux_regressor(f_src, f_tar), pose, 0.0)
+            loss = paper_loss + self.aux_rotation_weight * aux
+            extra["train/aux_rotation"] = aux
         self.check_loss(loss)
         self.log_dict(
             {
                 "train/loss": loss,
+                "train/paper_loss": paper_loss,
                 "train/equi": equi,
                 "train/geo": geo,
+                **extra,
                 "train/feature_std": f_src.detach().std(0).mean(),
                 "train/pairs": float(len(pose)),
             },

@@ -33,6 +33,16 @@ def build_trunk(backbone: str, imagenet: bool) -> tuple[nn.Module, int]:
     return trunk, width
 
 
+def standardize_foreground(images: Tensor, eps: float = 1e-3) -> Tensor:
+    """``(B, 3, H, W)`` images with each channel of each image at zero mean and unit variance
+    over the image's foreground (pixels with any channel above 0); the background stays 0."""
+    foreground = (images > 0).any(1, keepdim=True).to(images.dtype)
+    count = foreground.sum((2, 3), keepdim=True).clamp_min(1)
+    mean = (images * foreground).sum((2, 3), keepdim=True) / count
+    variance = ((images - mean) ** 2 * foreground).sum((2, 3), keepdim=True) / count
+    return (images - mean) / (variance + eps**2).sqrt() * foreground
+
+
 class FeatureExtractor(nn.Module):
     """``f: (B, 3, H, W) -> (B, feature_dim)``.
 
@@ -53,9 +63,13 @@ class FeatureExtractor(nn.Module):
             inference normalise with); ``None`` keeps torchvision's (0.1 for ResNet18, 0.01 for
             the MobileNetV3s, whose statistics then lag training by hundreds of steps: a net
             trained from scratch validates as if constant at first).
+        input_normalization: ``imagenet`` (ImageNet's channel statistics) or ``per_image``:
+            each image's channels standardised over its own foreground (the pixels not zero,
+            as a masked background is), so a light's brightness and colour cast are gone
+            before the trunk sees the image; the background stays 0.
 
     The MLP is Linear-BN-ReLU, Linear-BN-ReLU, Linear: the last layer has no ReLU so that
-    features can take any sign. Inputs are in [0, 1] and normalised with ImageNet statistics.
+    features can take any sign. Inputs are in [0, 1], normalised as ``input_normalization`` says.
     """
 
     def __init__(
@@ -67,8 +81,14 @@ class FeatureExtractor(nn.Module):
         channels_last: bool = False,
         compile: bool = False,
         bn_momentum: float | None = None,
+        input_normalization: Literal["imagenet", "per_image"] = "imagenet",
     ) -> None:
         super().__init__()
+        if input_normalization not in ("imagenet", "per_image"):
+            raise ValueError(
+                f"input_normalization={input_normalization!r} must be 'imagenet' or 'per_image'"
+            )
+        self.input_normalization = input_normalization
         if feature_dim < 1:
             raise ValueError(f"feature_dim={feature_dim!r} must be a positive integer")
         if weights not in (None, "imagenet"):
@@ -97,7 +117,10 @@ class FeatureExtractor(nn.Module):
         self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1))
 
     def forward(self, images: Tensor) -> Tensor:
-        images = (images - self.mean) / self.std
+        if self.input_normalization == "per_image":
+            images = standardize_foreground(images)
+        else:
+            images = (images - self.mean) / self.std
         if self.channels_last:
             images = images.contiguous(memory_format=torch.channels_last)
         return self.mlp(self._trunk_call()(images))
