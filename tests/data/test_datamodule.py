@@ -6,7 +6,6 @@ import torch
 
 from wbvs_lightning.data import PairConfig, PairDataModule, ViewBank
 from wbvs_lightning.data import sources as sources_module
-from wbvs_lightning.data import workers as workers_module
 from wbvs_lightning.recipe import RenderConfig
 from wbvs_lightning.sim.assets import AssetError
 
@@ -95,17 +94,8 @@ def test_interrupted_bank_build_is_never_taken_as_complete(tmp_path, monkeypatch
     assert bank.build(progress=False).is_complete
 
 
-def test_one_and_two_worker_processes_build_the_same_bank(tmp_path, monkeypatch, assets):
-    monkeypatch.setattr(workers_module, "CHUNK", 3)  # several tasks, shared by two processes
-    monkeypatch.setattr(workers_module, "IMAGES_PER_WORKER", 4)
-    processes = []
-    original = sources_module.map_with_renderer
-
-    def counted(function, renderer, tasks, workers):
-        processes.append(workers)
-        return original(function, renderer, tasks, workers)
-
-    monkeypatch.setattr(sources_module, "map_with_renderer", counted)
+def test_one_and_two_worker_processes_build_the_same_bank(tmp_path, worker_counts, assets):
+    processes = worker_counts(sources_module, chunk=3, images_per_worker=4)
     render = RenderConfig(image_size=32, lights=2)
     one = ViewBank(assets[:2], render, 7, seed=3, cache_dir=tmp_path / "one")
     two = ViewBank(assets[:2], render, 7, seed=3, cache_dir=tmp_path / "two")

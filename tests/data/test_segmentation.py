@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from wbvs_lightning.data import segmentation as segmentation_module
-from wbvs_lightning.data import workers as workers_module
 from wbvs_lightning.data.segmentation import (
     SegmentationBank,
     SegmentationDataModule,
@@ -47,18 +46,9 @@ def objects():
     return load_objects(["003_cracker_box", "009_gelatin_box"]), load_objects(["004_sugar_box"])
 
 
-def test_one_and_two_worker_processes_build_the_same_bank(objects, tmp_path, monkeypatch):
+def test_one_and_two_worker_processes_build_the_same_bank(objects, tmp_path, worker_counts):
     labelled, pool = objects
-    monkeypatch.setattr(workers_module, "CHUNK", 2)  # several tasks, shared by two processes
-    monkeypatch.setattr(workers_module, "IMAGES_PER_WORKER", 3)
-    processes = []
-    original = segmentation_module.map_with_renderer
-
-    def counted(function, renderer, tasks, workers):
-        processes.append(workers)
-        return original(function, renderer, tasks, workers)
-
-    monkeypatch.setattr(segmentation_module, "map_with_renderer", counted)
+    processes = worker_counts(segmentation_module, chunk=2, images_per_worker=3)
     one = SegmentationBank(labelled, pool, TINY, 32, 6, seed=4, cache_dir=tmp_path / "one")
     two = SegmentationBank(labelled, pool, TINY, 32, 6, seed=4, cache_dir=tmp_path / "two")
     one.build(workers=1, progress=False)

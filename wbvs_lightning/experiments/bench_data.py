@@ -9,6 +9,7 @@ from torch.utils.data import DataLoader
 
 from ..data.datamodule import PairDataModule
 from ..recipe import PairConfig, RenderConfig
+from .lightning import lightning_cli
 
 
 def measure_pairs_per_second(dm: PairDataModule, pairs: int, num_workers: int) -> float:
@@ -90,8 +91,6 @@ def time_bank_builds(fit_args: list[str], workers: list[int]) -> list[dict]:
     """Build the train and val banks of the fit ``fit_args`` into a fresh temporary cache once
     per worker count; each row holds the seconds and views of each split and its files' digest
     (equal digests: the counts built the same banks)."""
-    from .lightning import lightning_cli
-
     rows = []
     for count in workers:
         with tempfile.TemporaryDirectory() as cache:
