@@ -2,8 +2,9 @@
 # The main job: the paper's method (a Siamese f and an equivariant h trained by L_equi) on
 # segmented, object-centred 128 px views filling 0.7 of the frame, with h an exact group
 # action (K x 3 orthonormal point features, closed-form Procrustes inference) and a
-# MobileNetV3-small trunk, trained on every same-object pair of each batch; sized for a 2-core
-# CPU (about 30 min with the bank build). The paper's ResNet18 + MLP h: add -c sweeps/mlp.yaml;
+# MobileNetV3-small trunk, trained on every same-object pair of each batch, half of the pairs
+# starting at one of each object's 32 anchor views (so the master chef can's turn about its
+# axis is learnt); sized for a 2-core CPU (about 30 min with the bank build). The paper's ResNet18 + MLP h: add -c sweeps/mlp.yaml;
 # GPU scale: add -c sweeps/gpu.yaml.
 seed_everything: 0
 trainer:
@@ -73,3 +74,4 @@ data:
   num_workers: 0
   cache_dir: runs/cache
   precompute_views: true
+  anchor_share: 0.5

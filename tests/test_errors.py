@@ -198,6 +198,11 @@ CASES = {
     "image size too small": (fit("--data.render.image_size=8"), "image_size"),
     "batch size 0": (fit("--data.batch_size=0"), "data.batch_size=0 must be at least 1"),
     "no bank workers": (fit("--data.bank_workers=0"), "data.bank_workers=0 must be at least 1"),
+    "anchor share above 1": (fit("--data.anchor_share=1.5"), "data.anchor_share=1.5 must be"),
+    "anchors in online mode": (
+        fit("--data.anchor_share=0.5", "--data.mode=online", "--data.precompute_views=false"),
+        "needs data.mode=bank or folder",
+    ),
     "object size out of range": (fit("--data.pair.object_size=2"), "object_size=2"),
     "angles reversed": (fit("--data.pair.min_angle_deg=90", "--data.pair.max_angle_deg=30"), "min"),
     "lambda below 0": (fit("--model.init_args.lambda_geo=-1"), "lambda_geo=-1"),

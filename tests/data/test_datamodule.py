@@ -6,6 +6,7 @@ import torch
 
 from wbvs_lightning.data import PairConfig, PairDataModule, ViewBank
 from wbvs_lightning.data import sources as sources_module
+from wbvs_lightning.data.pairs import anchor_indices
 from wbvs_lightning.recipe import RenderConfig
 from wbvs_lightning.sim.assets import AssetError
 
@@ -151,6 +152,41 @@ def test_bank_pairs_are_distinct_views_in_range(tmp_path):
     for index in range(6):
         pair = dataset[index]
         assert not torch.equal(pair["T_world_cam_src"], pair["T_world_cam_tar"])
+
+
+def test_anchored_training_pairs_start_at_anchors_and_evaluation_pairs_do_not(tmp_path):
+    plain = datamodule(tmp_path, mode="bank", views_per_object=12, precompute_views=True)
+    anchored = datamodule(
+        tmp_path,
+        mode="bank",
+        views_per_object=12,
+        precompute_views=True,
+        anchor_share=1.0,
+        anchor_views=2,
+    )
+    bank = anchored.dataset("train").source
+    starts = set()
+    for index in range(12):
+        pair = anchored.dataset("train")[index]
+        poses = bank.arrays[int(pair["object_index"])]["T_world_cam"]
+        anchors = poses[anchor_indices(poses, 2)]
+        assert (anchors == pair["T_world_cam_src"].numpy()).all((1, 2)).any()
+        starts.add(pair["T_world_cam_src"].numpy().tobytes())
+    assert len(starts) > 2  # two anchors of each of two objects
+    for split in ("val", "test"):
+        for index in range(4):
+            a, b = plain.dataset(split)[index], anchored.dataset(split)[index]
+            assert torch.equal(a["image_src"], b["image_src"]) and torch.equal(a["pose"], b["pose"])
+    half = datamodule(tmp_path, mode="bank", views_per_object=12, anchor_share=0.5)
+    drawn = [half.dataset("train")[index]["T_world_cam_src"] for index in range(40)]
+    plain_drawn = [plain.dataset("train")[index]["T_world_cam_src"] for index in range(40)]
+    assert sum(not torch.equal(a, b) for a, b in zip(drawn, plain_drawn, strict=True)) > 5
+    with pytest.raises(ValueError, match="data.anchor_share"):
+        datamodule(tmp_path, anchor_share=1.5)
+    with pytest.raises(ValueError, match="data.mode=bank or folder"):
+        datamodule(tmp_path, mode="online", anchor_share=0.5)
+    with pytest.raises(ValueError, match="data.anchor_views"):
+        datamodule(tmp_path, mode="bank", anchor_share=0.5, anchor_views=0)
 
 
 def test_pairs_share_a_light_when_the_bank_has_lights(tmp_path):

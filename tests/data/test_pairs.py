@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from wbvs_lightning.data import OnlineSource, PairConfig, views_to_pair
-from wbvs_lightning.data.pairs import camera_angles
+from wbvs_lightning.data.pairs import anchor_indices, camera_angles, draw_pair_indices
 from wbvs_lightning.geometry import (
     geodesic_angle,
     pose7_to_transform,
@@ -82,6 +82,25 @@ def test_camera_angles_match_the_geodesic_angle():
     turns[0, :2, :2] = [[-1, 0], [0, -1]]
     turns[1, :2, :2] = [[0, -1], [1, 0]]
     assert camera_angles(np.eye(4), turns) == pytest.approx([math.pi, math.pi / 2], abs=1e-9)
+
+
+def test_anchored_pairs_start_among_the_views_nearest_view_0():
+    generator = torch.Generator().manual_seed(1)
+    quaternions = torch.nn.functional.normalize(torch.randn(200, 4, generator=generator), dim=-1)
+    poses = np.eye(4)[None].repeat(200, 0)
+    poses[:, :3, :3] = quaternion_to_matrix(quaternions.double()).numpy()
+    angles = camera_angles(poses[0], poses)
+    anchors = anchor_indices(poses, 10)
+    assert anchors[0] == 0 and len(set(anchors.tolist())) == 10
+    assert angles[anchors].max() <= np.sort(angles)[9] + 1e-12  # the 10 nearest, no others
+    config = PairConfig(centering=False, min_angle_deg=30, max_angle_deg=150)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        source, target = draw_pair_indices(poses, config, rng, anchor_views=10)
+        assert source in anchors and target != source
+        assert math.degrees(camera_angles(poses[source], poses[target : target + 1])[0]) >= 30
+    free = {draw_pair_indices(poses, config, rng)[0] for _ in range(50)}
+    assert not free <= set(anchors.tolist())  # without anchors any view starts a pair
 
 
 def test_bad_pair_values():

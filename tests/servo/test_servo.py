@@ -8,7 +8,7 @@ import torch
 import yaml
 
 from wbvs_lightning.experiments.servo_run import save_episodes
-from wbvs_lightning.geometry import sample_poses_near
+from wbvs_lightning.geometry import rotation_angle, sample_poses_near
 from wbvs_lightning.servo.controllers import (
     Command,
     Controller,
@@ -295,6 +295,56 @@ def test_backoff_takes_a_partial_step_where_the_full_one_is_unreachable(kinemati
     assert result.steps >= 1 and result.backoffs >= 1 and result.status != "ik_failed"
     hopeless = reach(kinematics, start, goal, q, (1.0,), None)
     assert hopeless is None
+
+
+class LookAway(Controller):
+    """Turns the camera 60 deg about its own x axis (the object leaves the view) while it sees
+    the object; blind otherwise."""
+
+    name = "look_away"
+
+    def __init__(self) -> None:
+        self.returns = 0
+
+    def command(self, current, target):
+        if not current.mask.any():
+            return None
+        turn = np.eye(4)
+        turn[1:3, 1:3] = [[0.5, -(3**0.5) / 2], [(3**0.5) / 2, 0.5]]
+        return Command(current.T_world_cam @ turn, "coarse", final=False)
+
+    def returned(self):
+        self.returns += 1
+
+
+def test_a_move_that_loses_the_object_is_undone_and_retried_at_half_length(kinematics, assets):
+    start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].double().numpy()
+    episode = Episode(
+        0, "003_cracker_box", list(HOME_Q), list(HOME_Q), start.tolist(), start.tolist()
+    )
+    scene = PandaScene(assets[0], RobotSceneConfig(image_size=64))
+    controller = LookAway()
+    result = run_episode(episode, assets[0], scene, kinematics, controller, LoopConfig(max_steps=5))
+    views = result.views[1:]  # the start, then one view per step
+    assert result.stages == "CRCCR" and controller.returns == 2
+    turned = [
+        math.degrees(
+            float(rotation_angle(torch.from_numpy(start[:3, :3].T @ v.T_world_cam[:3, :3])))
+        )
+        for v in views
+    ]
+    # 60 deg (lost), back to the start, 30 deg (in view), a full 60 deg more (lost), back
+    assert turned == pytest.approx([0, 60, 0, 30, 90, 30], abs=0.5)
+    assert [bool(v.mask.any()) for v in views] == [True, False, True, True, False, True]
+    assert np.allclose(views[2].T_world_cam, views[0].T_world_cam, atol=1e-4)
+    assert np.allclose(views[5].T_world_cam, views[3].T_world_cam, atol=1e-4)
+    # without returns the arm holds still where it lost the object
+    held = run_episode(
+        episode, assets[0], scene, kinematics, LookAway(), LoopConfig(returns=0, max_steps=3)
+    )
+    assert held.stages == "CHH"
+    with pytest.raises(ValueError, match="returns"):
+        LoopConfig(returns=-1)
 
 
 class SlabWorkspace:

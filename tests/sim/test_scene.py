@@ -11,7 +11,7 @@ from wbvs_lightning.geometry import (
     transform_points,
 )
 from wbvs_lightning.recipe import RenderConfig
-from wbvs_lightning.sim.scene import ObjectRenderer
+from wbvs_lightning.sim.scene import PARKED, ObjectRenderer, place
 
 
 def test_view_arrays(rendered_views, small_render):
@@ -118,3 +118,26 @@ def test_straight_down_camera_renders(assets):
     view = renderer.render(0, T.numpy(), np.random.default_rng(0))
     v, u = np.nonzero(view.mask)
     assert math.hypot(u.mean() + 0.5 - 48, v.mean() + 0.5 - 48) < 8  # render_size 96
+
+
+def test_parked_meshes_are_left_out_of_the_renders_and_change_no_pixel(assets, small_render):
+    import sapien
+
+    renderer = ObjectRenderer(assets, small_render)
+    T = renderer.sample_pose(1, np.random.default_rng(4))
+    shown = renderer.render(1, T, np.random.default_rng(6))
+    bodies = [
+        entity.find_component_by_type(sapien.render.RenderBodyComponent)
+        for entity in renderer._object_entities
+    ]
+    assert [body.is_enabled for body in bodies] == [False, True, False]
+    for body in bodies:  # drawn far away, as before parking left them out
+        body.enable()
+    drawn = renderer.render(1, T, np.random.default_rng(6))
+    for a, b in [(shown.rgb, drawn.rgb), (shown.mask, drawn.mask), (shown.depth, drawn.depth)]:
+        assert np.array_equal(a, b)
+    entity = renderer._object_entities[0]
+    place(entity, sapien.Pose([0.0, 0.0, 0.0]))
+    assert bodies[0].is_enabled
+    place(entity)
+    assert not bodies[0].is_enabled and np.allclose(entity.pose.p, PARKED)

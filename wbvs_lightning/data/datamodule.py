@@ -29,7 +29,10 @@ class PairDataset(Dataset):
 
     ``object_weights`` (``(objects,)``, summing to 1; ``None``: uniform) are the odds of each
     object; ``HardObjectSampling`` sets them during training, and a pair is then a function of
-    ``(seed, i)`` and the weights."""
+    ``(seed, i)`` and the weights.
+
+    With ``anchor_share`` (bank and folder sources), that share of the pairs take their source
+    view among each object's ``anchor_views`` views nearest its view 0 (``anchor_indices``)."""
 
     def __init__(
         self,
@@ -38,8 +41,12 @@ class PairDataset(Dataset):
         seed: int,
         length: int,
         precompute_views: bool = False,
+        anchor_share: float = 0.0,
+        anchor_views: int = 32,
     ) -> None:
         self.source = source
+        self.anchor_share = anchor_share
+        self.anchor_views = anchor_views
         self.object_weights: np.ndarray | None = None
         self.precompute_views = precompute_views
         self._prepared: tuple[tuple, list[dict[str, torch.Tensor]]] | None = None
@@ -76,7 +83,9 @@ class PairDataset(Dataset):
             # a pair's views share a fresh light of their own: no other pair is lit by it
             light = int(rng.integers(2**62)) if self.render.shared_lights else -1
             return {**sample, "light": torch.tensor(light)}
-        src, tar = self.source.draw_pair_indices(object_index, self.pair, rng)
+        anchored = self.anchor_share > 0 and rng.random() < self.anchor_share
+        anchor_views = self.anchor_views if anchored else 0
+        src, tar = self.source.draw_pair_indices(object_index, self.pair, rng, anchor_views)
         light = torch.tensor(self.source.light_of(src))
         if not self.precompute_views:
             views = (self.source.view(object_index, index) for index in (src, tar))
@@ -150,6 +159,13 @@ class PairDataModule(L.LightningDataModule):
             a fork after rendering).
         bank_workers: processes that render a bank (each view is seeded alone, so any count
             gives the same bank bit for bit).
+        anchor_share: the share of training pairs (bank and folder modes) whose source view is
+            one of each object's ``anchor_views`` views nearest its first view, the rest drawn
+            as usual; validation and test pairs never are. Beyond the paper: where the batch's
+            views of an object are spread evenly about a near-symmetry (a can's turn about its
+            axis), ``L_equi``'s pull on each feature averages out over its partners; partners
+            gathered about one view keep it pointing at that view's turn.
+        anchor_views: how many views form an object's anchor set (>= 1).
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process
             and keep them in memory (uint8, ``4 * image_size**2`` bytes a view; refused beyond
             half the available memory), so that a pair costs two look-ups instead of two warps
@@ -175,6 +191,8 @@ class PairDataModule(L.LightningDataModule):
         seed: int = 0,
         cache_dir: str = "runs/cache",
         precompute_views: bool = False,
+        anchor_share: float = 0.0,
+        anchor_views: int = 32,
     ) -> None:
         super().__init__()
         if mode not in ("online", "bank", "folder"):
@@ -196,6 +214,15 @@ class PairDataModule(L.LightningDataModule):
             raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
         if bank_workers < 1:
             raise ValueError(f"data.bank_workers={bank_workers!r} must be at least 1")
+        if not 0.0 <= anchor_share <= 1.0:
+            raise ValueError(f"data.anchor_share={anchor_share!r} must be a share in [0, 1]")
+        if anchor_share and mode == "online":
+            raise ValueError(
+                "data.anchor_share draws sources among a fixed set of views: it needs "
+                "data.mode=bank or folder (or set data.anchor_share=0)"
+            )
+        if anchor_views < 1:
+            raise ValueError(f"data.anchor_views={anchor_views!r} must be at least 1")
         self.save_hyperparameters()
         self.folders = [read_views_folder(folder) for folder in objects] if mode == "folder" else []
         self.assets = [] if mode == "folder" else load_objects(list(objects), asset_root)
@@ -274,6 +301,8 @@ class PairDataModule(L.LightningDataModule):
                 self.split_seed(split),
                 self.lengths[split],
                 self.hparams.precompute_views or self.mode == "folder",
+                anchor_share=self.hparams.anchor_share if split == "train" else 0.0,
+                anchor_views=self.hparams.anchor_views,
             )
         return self._datasets[split]
 

@@ -210,10 +210,16 @@ class FolderSource:
         return -1
 
     def draw_pair_indices(
-        self, object_index: int, config: PairConfig, rng: np.random.Generator
+        self,
+        object_index: int,
+        config: PairConfig,
+        rng: np.random.Generator,
+        anchor_views: int = 0,
     ) -> tuple[int, int]:
-        """Two distinct views of the object with a camera rotation in the pair's range."""
-        return draw_pair_indices(self.views[object_index].T_world_cam, config, rng)
+        """Two distinct views of the object with a camera rotation in the pair's range; the
+        source among the ``anchor_views`` anchors if given (``draw_pair_indices``)."""
+        poses = self.views[object_index].T_world_cam
+        return draw_pair_indices(poses, config, rng, anchor_views=anchor_views)
 
 
 def split_views(views: FolderViews, eval_views: int, seed: int) -> dict[str, FolderViews]:

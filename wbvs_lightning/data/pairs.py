@@ -145,13 +145,28 @@ def pick_in_range(angles: np.ndarray, config: PairConfig, rng: np.random.Generat
     return int(np.argmin(np.maximum(low - angles, angles - high)))
 
 
+def anchor_indices(T_world_cam: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the ``count`` views among ``(N, 4, 4)`` camera poses whose camera rotation is
+    nearest view 0's (view 0 first): an object's anchor views."""
+    angles = camera_angles(np.asarray(T_world_cam[0]), np.asarray(T_world_cam))
+    return np.argsort(angles, kind="stable")[: max(1, count)]
+
+
 def draw_pair_indices(
-    T_world_cam: np.ndarray, config: PairConfig, rng: np.random.Generator, lights: int = 0
+    T_world_cam: np.ndarray,
+    config: PairConfig,
+    rng: np.random.Generator,
+    lights: int = 0,
+    anchor_views: int = 0,
 ) -> tuple[int, int]:
     """Indices of two distinct views among ``(N, 4, 4)`` camera poses whose relative rotation
     lies in the pair's range (else is the nearest to it); with ``lights``, view ``i`` is lit by
-    light ``i mod lights`` and the two share one."""
-    source = int(rng.integers(len(T_world_cam)))
+    light ``i mod lights`` and the two share one. With ``anchor_views``, the source is one of
+    that many views nearest view 0 (``anchor_indices``), the target any view in range."""
+    if anchor_views:
+        source = int(rng.choice(anchor_indices(T_world_cam, anchor_views)))
+    else:
+        source = int(rng.integers(len(T_world_cam)))
     angles = camera_angles(np.asarray(T_world_cam[source]), np.asarray(T_world_cam))
     if lights:
         angles[np.arange(len(angles)) % lights != source % lights] = np.inf

@@ -323,12 +323,18 @@ class ViewBank:
         ]
 
     def draw_pair_indices(
-        self, object_index: int, config: PairConfig, rng: np.random.Generator
+        self,
+        object_index: int,
+        config: PairConfig,
+        rng: np.random.Generator,
+        anchor_views: int = 0,
     ) -> tuple[int, int]:
         """Indices of two distinct bank views of the object with a camera rotation in the
-        pair's range, under one light when ``render.lights`` is set."""
+        pair's range, under one light when ``render.lights`` is set; the source among the
+        ``anchor_views`` anchors if given (``draw_pair_indices``)."""
         poses = self.arrays[object_index]["T_world_cam"]
-        return draw_pair_indices(poses, config, rng, self.render_config.shared_lights)
+        lights = self.render_config.shared_lights
+        return draw_pair_indices(poses, config, rng, lights, anchor_views)
 
     def light_of(self, view_index: int) -> int:
         """Which of the object's ``render.lights`` lit the view (-1: a light of its own)."""

@@ -58,6 +58,10 @@ class Controller:
         """The ``(3, 3)`` camera matrix to believe from now on (the loop sets it per
         episode; a perturbed episode's may be off the camera's)."""
 
+    def returned(self) -> None:
+        """The loop undid the last move (it lost the object): the camera is back where it
+        was when that move was commanded."""
+
 
 class OracleController(Controller):
     """Ground truth: the target camera pose itself. The ceiling that IK and control allow."""
@@ -198,6 +202,9 @@ class HybridController(Controller):
             if (fine := self._fine(current, target)) is not None:
                 return fine
         return Command(coarse.T_world_cam, "coarse", final=False)
+
+    def returned(self) -> None:
+        self.last_move = np.inf  # the move undone does not count as one that stalled
 
     def _move(self, command: Command, current: View) -> float:
         """The commanded move in units of the hand-over thresholds: below 1 is small."""

@@ -28,7 +28,9 @@ class LoopConfig:
     ``stop_translation_m`` and ``stop_rotation_deg``. Where the controller cannot act (the
     object hidden, e.g. by something passing in front), the arm holds still and looks again,
     up to ``hold_steps`` looks in a row (each a step), before the episode ends
-    ``lost_object``."""
+    ``lost_object``. Where it cannot act just after a move (the move took the object out of
+    view: a wrong estimate), the arm first returns to the joints that move started from and
+    takes the next move at half the length, up to ``returns`` times in a row (each a step)."""
 
     max_steps: int = 30
     coarse_gain: float = 1.0
@@ -38,6 +40,7 @@ class LoopConfig:
     stop_translation_m: float = 0.002
     stop_rotation_deg: float = 0.3
     hold_steps: int = 5
+    returns: int = 2
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:
@@ -53,6 +56,8 @@ class LoopConfig:
             raise ValueError("stop_translation_m and stop_rotation_deg must be positive")
         if self.hold_steps < 0:
             raise ValueError(f"hold_steps={self.hold_steps} must be >= 0")
+        if self.returns < 0:
+            raise ValueError(f"returns={self.returns} must be >= 0")
 
     def gain(self, stage: str) -> float:
         return self.fine_gain if stage == "fine" else self.coarse_gain
@@ -122,7 +127,8 @@ class EpisodeResult:
     start_add: float  # metres, ADD of the start pose
     start_translation_m: float  # metres between the start and the target camera
     target_distance_m: float  # metres from the target camera to the object's centre
-    stages: str  # one letter per step: C coarse, F fine, H held still (nothing to act on)
+    stages: str  # one letter per step: C coarse, F fine, H held still (nothing to act on),
+    # R returned to where a move that lost the object started
     backoffs: int  # steps taken at less than the full commanded move
     render_ms: float  # summed over the steps' renders (after each move)
     estimate_ms: float  # summed over the steps' controller calls
@@ -244,10 +250,17 @@ def run_episode(
 
     def solve(command: Command) -> tuple[np.ndarray, float] | None:
         started = time.perf_counter()
+        desired = config.scaled(current, command)
+        if returned:  # each return halves the move
+            desired = transform_interpolate(
+                torch.from_numpy(np.asarray(current.T_world_cam, np.float64)),
+                torch.from_numpy(desired),
+                torch.tensor(0.5**returned, dtype=torch.float64),
+            ).numpy()
         found = reach(
             kinematics,
             current.T_world_cam,
-            config.scaled(current, command),
+            desired,
             q,
             config.backoff,
             config.min_progress,
@@ -258,6 +271,7 @@ def run_episode(
     controller.reset()
     views, step_adds = [target, current], [add_of(current)]
     status, stages, backoffs, held = "max_steps", "", 0, 0
+    moved_from, returned = None, 0  # the joints the last move started from; returns in a row
 
     def look() -> View:
         started = time.perf_counter()
@@ -275,7 +289,14 @@ def run_episode(
         command = controller.command(current, target)
         elapsed = time.perf_counter() - started
         timing["estimate"] += elapsed
+        if command is None and moved_from is not None and returned < config.returns:
+            q, moved_from, returned = moved_from, None, returned + 1
+            controller.returned()
+            stages += "R"
+            current = look()
+            continue
         if command is None:
+            moved_from = None
             held += 1
             if held > config.hold_steps:
                 status = "lost_object"
@@ -284,6 +305,8 @@ def run_episode(
             current = look()
             continue
         held = 0
+        if not stages.endswith("R"):
+            returned = 0  # the last move kept the object in view: a full move again
         stages += "F" if command.stage == "fine" else "C"
         timing["coarse"] += elapsed if command.stage == "coarse" else 0.0
         reached = solve(command)
@@ -301,6 +324,7 @@ def run_episode(
             torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
             torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
         )
+        moved_from = q
         q, fraction = reached
         backoffs += fraction < 1
         current = look()

@@ -18,9 +18,9 @@ from ..geometry import intrinsics_from_fov, sample_camera_poses
 from .assets import ObjectAsset
 from .robot import build_occluder, set_light
 from .scene import (
-    PARKED,
     ensure_render_environment,
     opencv_to_sapien_pose,
+    place,
     random_background,
 )
 from .world import (
@@ -131,7 +131,7 @@ class ClutterRenderer:
             builder = scene.create_actor_builder()
             builder.add_visual_from_file(str(asset.mesh_path))
             entity = builder.build_kinematic(name=asset.object_id)
-            entity.set_pose(sapien.Pose(PARKED))
+            place(entity)
             self._entities.append(entity)
         ids = [entity.per_scene_id for entity in self._entities]
         self._label_of = np.zeros(max(ids) + 1, np.uint8)
@@ -162,9 +162,9 @@ class ClutterRenderer:
         poses = {d.object_id: sapien.Pose(d.transform()) for d in placed}
         poses[target.object_id] = sapien.Pose([*position, 0.0])
         for asset, entity in zip(self.pool, self._entities, strict=True):
-            entity.set_pose(poses.get(asset.object_id, sapien.Pose(PARKED)))
+            place(entity, poses.get(asset.object_id))
         on_table = rng.random() < config.table_probability
-        self._table.set_pose(sapien.Pose() if on_table else sapien.Pose(PARKED))
+        place(self._table, sapien.Pose() if on_table else None)
         self._table_material.set_base_color([*self._table_color(rng), 1.0])
         light = draw_light(rng, ranges) if rng.random() < config.light_probability else None
         set_light(self._scene, self._light, light, self._default_light_pose)
@@ -212,7 +212,7 @@ class ClutterRenderer:
             self._occluder = build_occluder(self._scene, occluder, self.config.fov_deg)
             point = tuple(rng.uniform(0.2, 0.8, size=2))
             matrix = occluder_transform(occluder, point, T_world_cam, self.config.K)
-            self._occluder.set_pose(sapien.Pose(matrix))
+            place(self._occluder, sapien.Pose(matrix))
         self._camera.entity.set_pose(opencv_to_sapien_pose(T_world_cam))
         self._scene.update_render()
         self._camera.take_picture()

@@ -17,10 +17,10 @@ from ..geometry import intrinsics_from_fov, rotation_translation_to_transform
 from ..recipe import View
 from .assets import AssetError, ObjectAsset, load_objects
 from .scene import (
-    PARKED,
     ensure_render_environment,
     light_frame,
     opencv_to_sapien_pose,
+    place,
     sapien_to_opencv_pose,
     take_picture,
 )
@@ -476,7 +476,7 @@ class PandaScene:
             self._distractors[asset.object_id] = builder.build_kinematic(name=asset.object_id)
         for object_id, entity in self._distractors.items():
             placed = wanted.get(object_id)
-            entity.set_pose(sapien.Pose(placed.transform()) if placed else _parked_pose())
+            place(entity, sapien.Pose(placed.transform()) if placed else None)
         if self._occluder is not None:
             self._scene.remove_entity(self._occluder)
             self._occluder = None
@@ -510,16 +510,10 @@ class PandaScene:
 
         point = None if step is None else self.perturbation.occluder.image_point(step)
         if point is None:
-            self._occluder.set_pose(_parked_pose())
+            place(self._occluder)
             return
         matrix = occluder_transform(self.perturbation.occluder, point, T_world_cam, self.config.K)
-        self._occluder.set_pose(sapien.Pose(matrix))
-
-
-def _parked_pose():
-    import sapien
-
-    return sapien.Pose(PARKED)
+        place(self._occluder, sapien.Pose(matrix))
 
 
 def set_light(scene, light, change: LightChange | None, default_pose) -> None:
@@ -554,5 +548,5 @@ def build_occluder(scene, occluder: Occluder, fov_deg: float):
     else:
         builder.add_sphere_visual(radius=size / 2, material=material)
     entity = builder.build_kinematic(name="occluder")
-    entity.set_pose(_parked_pose())
+    place(entity)
     return entity

@@ -72,6 +72,23 @@ def sapien_to_opencv_pose(pose) -> np.ndarray:
     return matrix
 
 
+def place(entity, pose=None) -> None:
+    """Put a kinematic ``entity`` at the SAPIEN ``pose`` and draw it, or park it (``None``): out
+    of every view and left out of the renders, whose cost otherwise grows with every mesh in
+    the scene, seen or not (the images are the same)."""
+    import sapien
+
+    body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+    if pose is None:
+        entity.set_pose(sapien.Pose(PARKED))
+        if body.is_enabled:
+            body.disable()
+        return
+    if not body.is_enabled:
+        body.enable()
+    entity.set_pose(pose)
+
+
 def take_picture(camera, object_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Render ``camera``: uint8 RGB, the mask of entity ``object_id``, depth along the optical
     axis (0 on the background) and the background mask (nothing drawn there)."""
@@ -138,7 +155,7 @@ class ObjectRenderer:
             builder = scene.create_actor_builder()
             builder.add_visual_from_file(str(asset.mesh_path))
             entity = builder.build_kinematic(name=asset.object_id)
-            entity.set_pose(sapien.Pose(PARKED))
+            place(entity)
             self._object_entities.append(entity)
         self._occluders = []
         for index, (kind, size_m) in enumerate(OCCLUDER_SHAPES):
@@ -153,7 +170,7 @@ class ObjectRenderer:
                     radius=size_m[0], half_length=size_m[1], material=material
                 )
             entity = builder.build_kinematic(name=f"occluder_{index}")
-            entity.set_pose(sapien.Pose(PARKED))
+            place(entity)
             body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
             self._occluders.append((entity, body.render_shapes[0].material))
         self._scene = scene
@@ -181,8 +198,8 @@ class ObjectRenderer:
         scene = self.scene
         if self._active != object_index:
             if self._active is not None:
-                self._object_entities[self._active].set_pose(sapien.Pose(PARKED))
-            self._object_entities[object_index].set_pose(sapien.Pose())
+                place(self._object_entities[self._active])
+            place(self._object_entities[object_index], sapien.Pose())
             self._active = object_index
         light = self.draw_light(rng) if light is None else light
         if light is not None:
@@ -293,7 +310,7 @@ class ObjectRenderer:
         right, down = T_world_cam[:3, 0].astype(np.float64), T_world_cam[:3, 1].astype(np.float64)
         for index, (entity, material) in enumerate(self._occluders):
             if index not in chosen:
-                entity.set_pose(sapien.Pose(PARKED))
+                place(entity)
                 continue
             # on the line of sight, shifted sideways so that it covers part of the object
             along = rng.uniform(0.7, 0.92)
@@ -303,7 +320,7 @@ class ObjectRenderer:
             point = point + offset * (math.cos(angle) * right + math.sin(angle) * down)
             quaternion = rng.normal(size=4)
             quaternion /= np.linalg.norm(quaternion)
-            entity.set_pose(sapien.Pose(point.tolist(), quaternion.tolist()))
+            place(entity, sapien.Pose(point.tolist(), quaternion.tolist()))
             material.set_base_color([*rng.uniform(0.05, 0.95, size=3).tolist(), 1.0])
 
     def _background(self, rng: np.random.Generator) -> np.ndarray:
