@@ -202,6 +202,8 @@ class PairDataModule(L.LightningDataModule):
             ("val_pairs", val_pairs),
             ("test_pairs", test_pairs),
             ("batch_size", batch_size),
+            ("bank_workers", bank_workers),
+            ("anchor_views", anchor_views),
         ]:
             if value < 1:
                 raise ValueError(f"data.{key}={value!r} must be at least 1")
@@ -212,8 +214,6 @@ class PairDataModule(L.LightningDataModule):
             )
         if num_workers < 0:
             raise ValueError(f"data.num_workers={num_workers!r} must be >= 0")
-        if bank_workers < 1:
-            raise ValueError(f"data.bank_workers={bank_workers!r} must be at least 1")
         if not 0.0 <= anchor_share <= 1.0:
             raise ValueError(f"data.anchor_share={anchor_share!r} must be a share in [0, 1]")
         if anchor_share and mode == "online":
@@ -221,8 +221,6 @@ class PairDataModule(L.LightningDataModule):
                 "data.anchor_share draws sources among a fixed set of views: it needs "
                 "data.mode=bank or folder (or set data.anchor_share=0)"
             )
-        if anchor_views < 1:
-            raise ValueError(f"data.anchor_views={anchor_views!r} must be at least 1")
         self.save_hyperparameters()
         self.folders = [read_views_folder(folder) for folder in objects] if mode == "folder" else []
         self.assets = [] if mode == "folder" else load_objects(list(objects), asset_root)
