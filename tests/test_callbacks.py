@@ -30,6 +30,7 @@ def test_curriculum_restricts_the_training_pairs(tmp_path):
             "--model.init_args.transformer.init_args.free_centroid=true",
             "--data.mode=online",
             "--data.precompute_views=false",
+            "--data.anchor_share=0",
             "--trainer.callbacks+=wbvs_lightning.callbacks.BaselineCurriculum",
             "--trainer.callbacks.start_deg=20",
             "--trainer.callbacks.end_deg=20",
