@@ -458,6 +458,10 @@ CASES = {
         fit_segmenter_args("--model.init_args.net.init_args.arch=vgg"),
         "arch='vgg' must be 'unet' or one of",
     ),
+    "segmenter refinement of a negative width": (
+        fit_segmenter_args("--model.init_args.net.init_args.refine_channels=-1"),
+        "refine_channels=-1 must be 0, or > 0 with stem_stride 2",
+    ),
 }
 
 

@@ -4,9 +4,11 @@ import torch
 from wbvs_lightning.nets import Segmenter, UNet
 
 
-@pytest.mark.parametrize("arch", ["unet", "lraspp_mobilenet_v3_large"])
-def test_logits_have_a_class_axis_at_the_input_resolution(arch):
-    net = Segmenter(5, arch=arch, channels=(4, 8, 16)).eval()
+@pytest.mark.parametrize(
+    "arch, refine_channels", [("unet", 0), ("unet", 4), ("lraspp_mobilenet_v3_large", 0)]
+)
+def test_logits_have_a_class_axis_at_the_input_resolution(arch, refine_channels):
+    net = Segmenter(5, arch=arch, channels=(4, 8, 16), refine_channels=refine_channels).eval()
     with torch.no_grad():
         logits = net(torch.rand(2, 3, 64, 96))
     assert logits.shape == (2, 5, 64, 96)
@@ -35,3 +37,5 @@ def test_bad_settings_say_what_to_change():
         UNet(3, (4, 8, 16))(torch.rand(1, 3, 28, 32))
     with pytest.raises(ValueError, match="stem_stride=3"):
         UNet(3, stem_stride=3)
+    with pytest.raises(ValueError, match="refine_channels=8 must be 0, or > 0 with stem_stride 2"):
+        UNet(3, stem_stride=1, refine_channels=8)

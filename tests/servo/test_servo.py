@@ -22,7 +22,7 @@ from wbvs_lightning.servo.episodes import (
     generate_episodes,
     load_episodes,
 )
-from wbvs_lightning.servo.fine import FineStage
+from wbvs_lightning.servo.fine import FineStage, StageChain
 from wbvs_lightning.servo.loop import LoopConfig, reach, run_episode
 from wbvs_lightning.servo.metrics import add_metric, cns_success, pcs, vitvs_success
 from wbvs_lightning.sim.assets import load_objects
@@ -523,8 +523,8 @@ class ScriptedFine(FineStage):
 
     name = "scripted_fine"
 
-    def __init__(self, sees: list[bool]) -> None:
-        self.sees = list(sees)
+    def __init__(self, sees: list[bool], local: bool = False) -> None:
+        self.sees, self.local = list(sees), local
 
     def next_camera_pose(self, current, target):
         return target.T_world_cam if self.sees.pop(0) else None
@@ -557,6 +557,35 @@ def test_hybrid_hands_over_on_a_small_or_stalled_move_and_falls_back_when_blind(
     stalled = HybridController(ScriptedCoarse([20, 30]), ScriptedFine([True]))
     stalled.reset()
     assert [stalled.command(current, target).stage for _ in range(2)] == ["coarse", "fine"]
+
+
+def test_a_local_fine_stage_waits_for_the_coarse_stage_to_come_near_after_a_far_stall():
+    from wbvs_lightning.recipe import View
+
+    blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
+    current, target = (View(*blank, np.eye(4, dtype=np.float32)) for _ in range(2))
+    # 30 after 20 deg stalls (a hand-over), but 30 and 25 deg are beyond the fall-back limit
+    # (20 deg): the photometric-like stage may not act yet, the coarse stage leads; at 5 deg it
+    # acts, the camera is located, and from then on it acts without asking the coarse stage
+    coarse = ScriptedCoarse([20, 30, 25, 5])
+    hybrid = HybridController(coarse, ScriptedFine([True] * 5, local=True))
+    hybrid.reset()
+    stages = [hybrid.command(current, target).stage for _ in range(5)]
+    assert stages == ["coarse", "coarse", "coarse", "fine", "fine"] and not coarse.degrees
+    # not located, a blind look follows even a far coarse step (a located one holds still)
+    blind = HybridController(ScriptedCoarse([20, 30, 90]), ScriptedFine([False, False]))
+    blind.reset()
+    assert [blind.command(current, target).stage for _ in range(3)] == ["coarse"] * 3
+    # an evidence-based stage acts as soon as it is handed over, far or near
+    evidence = HybridController(ScriptedCoarse([20, 30]), ScriptedFine([True]))
+    evidence.reset()
+    assert [evidence.command(current, target).stage for _ in range(2)] == ["coarse", "fine"]
+    # a chain is local when the stage that acted is
+    chain = StageChain(ScriptedFine([False, True]), ScriptedFine([True], local=True))
+    chain.next_camera_pose(current, target)
+    assert chain.local
+    chain.next_camera_pose(current, target)
+    assert not chain.local
 
 
 def test_an_unreachable_coarse_command_hands_over_to_the_fine_stage():

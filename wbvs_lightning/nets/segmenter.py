@@ -24,14 +24,28 @@ class UNet(nn.Module):
     features and refines them (one 3x3 conv), and a 1x1 head whose logits are upsampled to the
     input. The additive skips and the strided stem keep most of the work off the full-resolution
     grid (about 6x faster to train on a CPU than a concatenating U-Net at full resolution). The
-    input's sides must divide by ``stem_stride * 2 ** (len(channels) - 1)``."""
+    input's sides must divide by ``stem_stride * 2 ** (len(channels) - 1)``.
+
+    With ``refine_channels`` > 0 (and the strided stem) the finest features, upsampled to the
+    input, are concatenated with the image itself and refined by one 3x3 conv of that width
+    before the head: the outline is drawn at the input's resolution, from its own pixels, where
+    upsampled logits blur it by a pixel (most of a small, far object's error)."""
 
     def __init__(
-        self, num_classes: int, channels: tuple[int, ...] = (16, 32, 64, 128), stem_stride: int = 2
+        self,
+        num_classes: int,
+        channels: tuple[int, ...] = (16, 32, 64, 128),
+        stem_stride: int = 2,
+        refine_channels: int = 0,
     ) -> None:
         super().__init__()
         if stem_stride not in (1, 2):
             raise ValueError(f"stem_stride={stem_stride} must be 1 or 2")
+        if refine_channels < 0 or (refine_channels and stem_stride == 1):
+            raise ValueError(
+                f"refine_channels={refine_channels} must be 0, or > 0 with stem_stride 2 (a "
+                "stem of stride 1 already works at the input's resolution)"
+            )
         self.encoder = nn.ModuleList()
         previous = 3
         for level, width in enumerate(channels):
@@ -43,7 +57,8 @@ class UNet(nn.Module):
             for fine, coarse in zip(channels[:-1], channels[1:], strict=True)
         )
         self.decoder = nn.ModuleList(_conv(width, width) for width in channels[:-1])
-        self.head = nn.Conv2d(channels[0], num_classes, 1)
+        self.refine = _conv(channels[0] + 3, refine_channels) if refine_channels else None
+        self.head = nn.Conv2d(refine_channels or channels[0], num_classes, 1)
         self.factor = stem_stride * 2 ** (len(channels) - 1)
 
     def forward(self, images: Tensor) -> Tensor:
@@ -62,6 +77,9 @@ class UNet(nn.Module):
                 self.lateral[level](x), size=skips[level].shape[-2:], mode="bilinear"
             )
             x = self.decoder[level](up + skips[level])
+        if self.refine is not None:
+            x = F.interpolate(x, size=images.shape[-2:], mode="bilinear")
+            x = self.refine(torch.cat([x, images], 1))
         logits = self.head(x)
         if logits.shape[-2:] != images.shape[-2:]:
             logits = F.interpolate(logits, size=images.shape[-2:], mode="bilinear")
@@ -78,6 +96,7 @@ class Segmenter(nn.Module):
         channels: the U-Net's widths per level.
         stem_stride: the U-Net's first convolution's stride (2: its finest level at half the
             input's resolution).
+        refine_channels: the U-Net's full-resolution refinement (0: none; ``UNet``).
         channels_last: run in the channels-last memory format (faster convolutions on a CPU:
             1.2-1.6x a training step here; the same function).
         weights_backbone: for a torchvision model, its backbone's pretrained weights (e.g.
@@ -93,6 +112,7 @@ class Segmenter(nn.Module):
         stem_stride: int = 2,
         weights_backbone: str | None = None,
         channels_last: bool = False,
+        refine_channels: int = 0,
     ) -> None:
         super().__init__()
         if num_classes < 2:
@@ -100,7 +120,7 @@ class Segmenter(nn.Module):
         if arch == "unet":
             if weights_backbone is not None:
                 raise ValueError("the U-Net has no pretrained backbone: set weights_backbone: null")
-            self.net = UNet(num_classes, tuple(channels), stem_stride)
+            self.net = UNet(num_classes, tuple(channels), stem_stride, refine_channels)
         elif arch in TORCHVISION_SEGMENTERS:
             from torchvision.models import segmentation
 

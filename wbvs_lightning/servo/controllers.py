@@ -157,9 +157,15 @@ class HybridController(Controller):
     fine stage finishes. The coarse stage runs until its commanded move is below
     ``handover_deg`` and ``handover_m``, or stops shrinking (its larger part, in units of those
     thresholds, no smaller than the step before); from then on the fine stage acts whenever it
-    can see enough, and a look on which it cannot falls back to one coarse step, if that step
-    is small (within ``FALLBACK_LIMIT`` times the thresholds): a far jump commanded from near
-    the target is a wrong estimate, and the arm holds still instead (``None``)."""
+    can see enough, and a look on which it cannot falls back to one coarse step.
+
+    The camera is *located* once a fine stage has acted on evidence of its own (the features
+    stage's 3D-consistent matches), or a ``local`` one (photometric: a linearisation that holds
+    only near the target) has acted where the coarse step was small (within ``FALLBACK_LIMIT``
+    times the thresholds). Before then a local stage does not act on a look whose coarse step
+    is larger: a hand-over that came from a stall far from the target leaves the coarse stage
+    leading. Once located, a far coarse jump is a wrong estimate, and the arm holds still
+    instead (``None``)."""
 
     def __init__(
         self,
@@ -174,34 +180,44 @@ class HybridController(Controller):
         self.reset()
 
     def reset(self) -> None:
-        self.handed_over, self.last_move = False, np.inf
+        self.handed_over, self.located, self.last_move = False, False, np.inf
         self.fine.reset()
 
     def set_intrinsics(self, K: np.ndarray) -> None:
         self.coarse.set_intrinsics(K)
         self.fine.set_intrinsics(K)
 
-    def _fine(self, current: View, target: View) -> Command | None:
-        pose = self.fine.next_camera_pose(current, target)
-        return None if pose is None else fine_command(self.fine, pose)
-
     def command(self, current: View, target: View) -> Command | None:
-        if self.handed_over and (fine := self._fine(current, target)) is not None:
-            return fine
+        if self.handed_over:
+            return self._handed_over(current, target)
         coarse = self.coarse.command(current, target)
         if coarse is None:
             return None
         move = self._move(coarse, current)
-        if self.handed_over:
-            if move > FALLBACK_LIMIT:
-                return None
-            return Command(coarse.T_world_cam, "coarse", final=False)
         stalled, self.last_move = move >= self.last_move, move
         if move < 1 or stalled:
             self.handed_over = True
-            if (fine := self._fine(current, target)) is not None:
-                return fine
+            return self._handed_over(current, target, coarse)
         return Command(coarse.T_world_cam, "coarse", final=False)
+
+    def _fine(self, current: View, target: View) -> Command | None:
+        pose = self.fine.next_camera_pose(current, target)
+        return None if pose is None else fine_command(self.fine, pose)
+
+    def _handed_over(
+        self, current: View, target: View, coarse: Command | None = None
+    ) -> Command | None:
+        fine = self._fine(current, target)
+        if fine is not None and (self.located or not self.fine.local):
+            self.located = True
+            return fine
+        coarse = coarse or self.coarse.command(current, target)
+        if coarse is None:
+            return None
+        if self._move(coarse, current) <= FALLBACK_LIMIT:
+            self.located |= fine is not None
+            return fine or Command(coarse.T_world_cam, "coarse", final=False)
+        return None if self.located else Command(coarse.T_world_cam, "coarse", final=False)
 
     def returned(self) -> None:
         self.last_move = np.inf  # the move undone does not count as one that stalled

@@ -73,6 +73,9 @@ class FineStage:
     name = "fine"
     settled = True  # whether a small move of this stage's may end the episode
     doubtful = False  # whether the stage distrusts its last move (a chain then tries the next)
+    # whether its move is a linearisation that holds only near the target, with no evidence of
+    # how far that is (a hybrid then lets it act only where the camera is known to be near)
+    local = False
     K: np.ndarray  # the (3, 3) camera matrix it believes
 
     def reset(self) -> None:
@@ -327,6 +330,7 @@ class PhotometricStage(FineStage):
     when the masks overlap too little (intersection over union below ``min_overlap``)."""
 
     name = "photometric"
+    local = True
 
     def __init__(
         self,
@@ -496,6 +500,10 @@ class StageChain(FineStage):
     @property
     def settled(self) -> bool:
         return self.acting is not None and self.acting.settled
+
+    @property
+    def local(self) -> bool:
+        return self.acting is not None and self.acting.local
 
     def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
         fallback = self.acting = None
