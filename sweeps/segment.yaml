@@ -3,8 +3,7 @@
 # U-Net (background + the six objects, 192 px input) trained by cross-entropy + Dice on
 # cluttered, perturbed tabletop renders (distractors among the ten YCB meshes, changed light,
 # occluders, RGB noise, random backgrounds) labelled by SAPIEN's per-actor segmentation: no
-# human labels. The outline is refined at the input's resolution (refine_channels). Sized for a
-# 2-core CPU (about 20 min with the banks).
+# human labels. Sized for a 2-core CPU (under 20 min with the banks).
 seed_everything: 0
 trainer:
   max_steps: 3500
@@ -36,7 +35,6 @@ model:
         arch: unet
         channels: [16, 32, 64, 128]
         stem_stride: 2
-        refine_channels: 8
         channels_last: true
     dice_weight: 1.0
     optimizer:
