@@ -28,8 +28,9 @@ class UNet(nn.Module):
 
     With ``refine_channels`` > 0 (and the strided stem) the finest features, upsampled to the
     input, are concatenated with the image itself and refined by one 3x3 conv of that width
-    before the head: the outline is drawn at the input's resolution, from its own pixels, where
-    upsampled logits blur it by a pixel (most of a small, far object's error)."""
+    before the head: the outline is drawn at the input's resolution, from its own pixels, not
+    by upsampled logits (at 8 channels: a little higher mIoU, no gain on the smallest object;
+    ``results/segmentation/README.md``)."""
 
     def __init__(
         self,
