@@ -201,12 +201,157 @@ def back_project(view: View, pixels: np.ndarray, K: np.ndarray) -> tuple[np.ndar
     return rays * depth[:, None], valid
 
 
+def depth_to_points(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` camera-frame points of a depth image ``(H, W)`` (metres along the optical
+    axis) at the pixel centres (``+0.5``)."""
+    height, width = depth.shape
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    pixels = np.stack([u, v, np.ones_like(u)], -1)
+    return (pixels @ np.linalg.inv(K).T) * depth[..., None]
+
+
+def depth_to_normals(
+    view: View, K: np.ndarray, smooth_px: int = 5, step_px: int = 2, max_slope: float = 3.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame unit normals ``(H, W, 3)`` of the object's surface, facing the camera, and
+    where they hold ``(H, W)`` bool. They come from the object's depth averaged over
+    ``smooth_px`` (a noisy sensor still gives the surface's orientation), by central
+    differences ``step_px`` apart; they hold where that whole neighbourhood lies on the object
+    with depth and the depth changes by at most ``max_slope`` times the sideways distance
+    (steeper is a depth edge, or a surface seen too obliquely to trust)."""
+    import cv2
+
+    on_object = view.mask & (view.depth > 0)
+    window, outside = (smooth_px, smooth_px), cv2.BORDER_CONSTANT  # beyond the image: no object
+    weight = cv2.blur(on_object.astype(np.float64), window, borderType=outside)
+    depth = cv2.blur(np.where(on_object, view.depth, 0.0), window, borderType=outside)
+    full = weight > 0.999
+    points = depth_to_points(np.where(full, depth / np.maximum(weight, 1e-9), 0.0), K)
+    s = step_px
+    along_x, along_y = np.zeros_like(points), np.zeros_like(points)
+    along_x[:, s:-s] = points[:, 2 * s :] - points[:, : -2 * s]
+    along_y[s:-s] = points[2 * s :] - points[: -2 * s]
+    valid = np.zeros(full.shape, dtype=bool)
+    valid[s:-s, s:-s] = (
+        full[s:-s, s:-s]
+        & full[s:-s, 2 * s :]
+        & full[s:-s, : -2 * s]
+        & full[2 * s :, s:-s]
+        & full[: -2 * s, s:-s]
+    )
+    sideways = 2 * s * points[..., 2] / K[0, 0]
+    valid &= np.maximum(np.abs(along_x[..., 2]), np.abs(along_y[..., 2])) < max_slope * sideways
+    normals = np.cross(along_x, along_y)
+    length = np.linalg.norm(normals, axis=-1)
+    valid &= length > 0
+    normals /= np.maximum(length, 1e-12)[..., None]
+    normals *= np.where((normals * points).sum(-1, keepdims=True) > 0, -1.0, 1.0)
+    return normals, valid
+
+
+def surface_samples(
+    view: View, K: np.ndarray, count: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``count`` points ``(N, 3)`` of the object's depth surface, camera frame, with their
+    normals ``(N, 3)``, drawn evenly at random (seeded) from where the normals hold."""
+    normals, valid = depth_to_normals(view, K)
+    rows, columns = np.nonzero(valid)
+    if len(rows) > count:
+        keep = np.random.default_rng(seed).choice(len(rows), count, replace=False)
+        rows, columns = rows[keep], columns[keep]
+    points = depth_to_points(view.depth.astype(np.float64), K)
+    return points[rows, columns], normals[rows, columns]
+
+
+def _point_jacobian(points: np.ndarray) -> np.ndarray:
+    """``(N, 3, 6)``: how points move under a small twist ``[v, w]`` applied on the left."""
+    x, y, z = points.T
+    zero, one = np.zeros_like(x), np.ones_like(x)
+    return np.stack(
+        [
+            np.stack([one, zero, zero, zero, z, -y], -1),
+            np.stack([zero, one, zero, -z, zero, x], -1),
+            np.stack([zero, zero, one, y, -x, zero], -1),
+        ],
+        1,
+    )
+
+
+def joint_alignment(
+    T_a_b: np.ndarray,
+    surface_b: tuple[np.ndarray, np.ndarray],
+    view_a: View,
+    K: np.ndarray,
+    points_b: np.ndarray,
+    pixels_a: np.ndarray,
+    depth_sigma_m: float,
+    pixel_sigma: float,
+    min_surface_points: int = 100,
+    iterations: int = 10,
+) -> tuple[np.ndarray, int]:
+    """``T_a_b`` ``(4, 4)`` refined by Gauss-Newton on two weighted terms: the reprojection error
+    (px, over ``pixel_sigma``) of frame ``b``'s matched points ``(M, 3)`` at their pixels
+    ``(M, 2)`` in image ``a``, and the point-to-plane distance (m, over ``depth_sigma_m``) of
+    frame ``b``'s surface samples (points, normals) to image ``a``'s depth at the pixel each
+    projects to (projective association on ``a``'s object mask; distances over a gate, 1 cm
+    and then three robust spreads, are left out). The depth fixes what a small object's pixels
+    barely show (a turn about the object against a sideways move), the matches what the
+    surface leaves free (a cylinder's turn about its axis, a plane's slide). Returns the
+    transform and how many surface points supported it; with fewer than
+    ``min_surface_points``, the matches' fit alone."""
+    surface_points, surface_normals = surface_b
+    depth_a = view_a.depth.astype(np.float64)
+    on_object = view_a.mask & (view_a.depth > 0)
+    height, width = depth_a.shape
+    inverse_K = np.linalg.inv(K)
+    T = np.asarray(T_a_b, dtype=np.float64).copy()
+    gate, supported = 0.01, 0
+    for iteration in range(iterations):
+        rotation, translation = T[:3, :3], T[:3, 3]
+        hessian, gradient = np.zeros((6, 6)), np.zeros(6)
+        moved = surface_points @ rotation.T + translation
+        normals = surface_normals @ rotation.T
+        pixels = moved[:, :2] / moved[:, 2:3] @ K[:2, :2].T + K[:2, 2]
+        columns, rows = np.floor(pixels[:, 0]).astype(int), np.floor(pixels[:, 1]).astype(int)
+        inside = (columns >= 0) & (columns < width) & (rows >= 0) & (rows < height)
+        columns, rows = np.clip(columns, 0, width - 1), np.clip(rows, 0, height - 1)
+        depth = depth_a[rows, columns]
+        seen = np.stack([columns + 0.5, rows + 0.5, np.ones_like(depth)], -1) @ inverse_K.T
+        distance = ((moved - seen * depth[:, None]) * normals).sum(1)
+        used = inside & (moved[:, 2] > 0) & on_object[rows, columns] & (np.abs(distance) < gate)
+        supported = int(used.sum())
+        if supported >= min_surface_points:
+            rows_d = np.einsum("ni,nij->nj", normals[used], _point_jacobian(moved[used]))
+            hessian += rows_d.T @ rows_d / depth_sigma_m**2
+            gradient += rows_d.T @ distance[used] / depth_sigma_m**2
+            spread = 1.4826 * float(np.median(np.abs(distance[used])))
+            gate = max(3 * spread, 0.002) if iteration >= 1 else gate
+        matched = points_b @ rotation.T + translation
+        x, y, z = matched.T
+        projection = np.zeros((len(matched), 2, 3))
+        projection[:, 0, 0], projection[:, 0, 2] = K[0, 0] / z, -K[0, 0] * x / z**2
+        projection[:, 1, 1], projection[:, 1, 2] = K[1, 1] / z, -K[1, 1] * y / z**2
+        rows_p = (projection @ _point_jacobian(matched)).reshape(-1, 6)
+        error = (matched[:, :2] / z[:, None] @ K[:2, :2].T + K[:2, 2] - pixels_a).reshape(-1)
+        hessian += rows_p.T @ rows_p / pixel_sigma**2
+        gradient += rows_p.T @ error / pixel_sigma**2
+        step = -np.linalg.solve(hessian + 1e-9 * np.eye(6), gradient)
+        T = twist_to_transform(torch.from_numpy(step)).numpy() @ T
+        if np.abs(step).max() < 1e-7:
+            break
+    return T, supported
+
+
 @fine_stage("features")
 class FeatureStage(FineStage):
     """SIFT matches on the object, back-projected with the current and the target depth images,
     aligned in 3D: RANSAC over 3-point Kabsch fits, a Kabsch refit on the inliers, then the
     reprojection error of the target's inlier points in the current image minimised, gives
-    ``T_cur_tar`` and so the target camera pose. It acts only on evidence: at least
+    ``T_cur_tar`` and so the target camera pose. With ``depth_sigma_m > 0`` that fit is then
+    refined jointly with the target's depth surface (``surface_points`` samples) against the
+    current depth (``joint_alignment``): near the target a turn about a small object moves its
+    matched pixels by about a pixel a degree, and under a changed light the matches themselves
+    shift by that much, where the surface's depth does not. It acts only on evidence: at least
     ``min_inliers`` inliers within ``inlier_m`` metres, a share ``min_inlier_share`` of the
     matches; otherwise ``None``.
 
@@ -232,18 +377,38 @@ class FeatureStage(FineStage):
         settle_px: float = 1.0,
         doubt_m: float = 0.01,
         doubt_deg: float = 1.0,
+        depth_sigma_m: float = 0.002,
+        pixel_sigma: float = 1.0,
+        surface_points: int = 3000,
     ) -> None:
+        if depth_sigma_m < 0 or pixel_sigma <= 0 or surface_points < 1:
+            raise ValueError(
+                f"features stage: depth_sigma_m={depth_sigma_m} must be >= 0 (0: no depth "
+                f"refinement), pixel_sigma={pixel_sigma} > 0 and surface_points={surface_points}"
+                " >= 1"
+            )
         self.K = np.asarray(K, dtype=np.float64)
+        self.depth_sigma_m, self.pixel_sigma = depth_sigma_m, pixel_sigma
+        self.surface_points = surface_points
+        self.target_surface = TargetCache(self._surface)
         self.min_inliers, self.min_inlier_share = min_inliers, min_inlier_share
         self.inlier_m, self.iterations, self.seed = inlier_m, iterations, seed
         self.settle_px, self.doubt_m, self.doubt_deg = settle_px, doubt_m, doubt_deg
         self.matcher = _SiftMatcher(ratio, contrast_threshold)
         self.inliers = 0  # of the last estimate, for reports and tests
+        self.surface_support = 0  # surface points that supported the last refinement
         self.reset()
 
     def reset(self) -> None:
         self.pixel_offset = math.inf  # median inlier offset (px at 384) between the two images
         self.settled = self.doubtful = False
+
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        super().set_intrinsics(K)
+        self.target_surface.key = None  # its points were back-projected with the old K
+
+    def _surface(self, view: View) -> tuple[np.ndarray, np.ndarray]:
+        return surface_samples(view, self.K, self.surface_points)
 
     def relative_pose(self, current: View, target: View) -> torch.Tensor | None:
         """``T_cur_tar`` ``(4, 4)`` float64, or ``None`` without enough 3D-consistent matches."""
@@ -276,7 +441,21 @@ class FeatureStage(FineStage):
         scale = 384.0 / current.rgb.shape[1]
         self.pixel_offset = float(np.median(np.linalg.norm(offsets, axis=1))) * scale
         self.settled = self.pixel_offset < self.settle_px
-        return self._reprojection_fit(transform, b[best].numpy(), pixels_current[valid][inliers])
+        matched_target, matched_pixels = b[best].numpy(), pixels_current[valid][inliers]
+        T_cur_tar = self._reprojection_fit(transform, matched_target, matched_pixels)
+        if self.depth_sigma_m == 0:
+            return T_cur_tar
+        refined, self.surface_support = joint_alignment(
+            T_cur_tar.numpy(),
+            self.target_surface(target),
+            current,
+            self.K,
+            matched_target,
+            matched_pixels.astype(np.float64),
+            self.depth_sigma_m,
+            self.pixel_sigma,
+        )
+        return torch.from_numpy(refined)
 
     def _reprojection_fit(
         self, T_a_b: torch.Tensor, points_b: np.ndarray, pixels_a: np.ndarray
