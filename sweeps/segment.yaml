@@ -1,9 +1,9 @@
 # python -m wbvs_lightning fit -c sweeps/segment.yaml
 # The segmenter the servo loop and the Python API use instead of the simulator's mask: a light
-# U-Net (background + the six objects, 192 px input) trained by cross-entropy + Dice on
-# cluttered, perturbed tabletop renders (distractors among the ten YCB meshes, changed light,
-# occluders, RGB noise, random backgrounds) labelled by SAPIEN's per-actor segmentation: no
-# human labels. Sized for a 2-core CPU (under 20 min with the banks).
+# U-Net (background + the six objects, 192 px input) trained by cross-entropy + Dice (image by
+# image) on cluttered, perturbed tabletop renders (distractors among the ten YCB meshes, changed
+# light, occluders, RGB noise, random backgrounds) labelled by SAPIEN's per-actor segmentation:
+# no human labels. Sized for a 2-core CPU (about 20 min with the banks).
 seed_everything: 0
 trainer:
   max_steps: 3500
@@ -37,6 +37,7 @@ model:
         stem_stride: 2
         channels_last: true
     dice_weight: 1.0
+    dice_per_image: true
     optimizer:
       class_path: torch.optim.AdamW
       init_args:

@@ -19,6 +19,20 @@ def test_dice_is_zero_for_a_perfect_answer_and_near_one_for_a_wrong_one():
     assert dice_loss(one_hot_logits(wrong, 3), labels) > 0.95
 
 
+def test_dice_per_image_weighs_a_small_object_as_much_as_a_large_one():
+    """Image 0 shows class 1 large (144 px) and right, image 1 shows it small (16 px) and
+    missed: over the batch's pixels the large one hides the miss, image by image the miss is
+    one of the four (image, class) Dice terms."""
+    labels = torch.zeros(2, 16, 16, dtype=torch.long)
+    labels[0, :12, :12] = 1
+    labels[1, :4, :4] = 1
+    predicted = labels.clone()
+    predicted[1] = 0
+    logits = one_hot_logits(predicted, 2)
+    assert dice_loss(logits, labels) < 0.05
+    assert dice_loss(logits, labels, per_image=True) == pytest.approx(0.24, abs=0.02)
+
+
 def test_confusion_counts_give_the_iou_of_known_masks():
     labels = torch.tensor([[0, 0, 1, 1], [0, 2, 2, 1]])
     predicted = torch.tensor([[0, 1, 1, 1], [0, 2, 0, 1]])

@@ -13,14 +13,17 @@ from ..recipe import DEFAULT_OBJECTS
 from .base import DivergenceError, warmup_schedule
 
 
-def dice_loss(logits: Tensor, labels: Tensor) -> Tensor:
-    """``1 - `` the soft Dice coefficient, averaged over the classes present in the batch's
-    labels or predictions: ``logits`` ``(B, C, H, W)``, ``labels`` ``(B, H, W)``."""
+def dice_loss(logits: Tensor, labels: Tensor, per_image: bool = False) -> Tensor:
+    """``1 - `` the soft Dice coefficient, averaged over the classes present in the labels:
+    ``logits`` ``(B, C, H, W)``, ``labels`` ``(B, H, W)``. Over the batch's pixels, or with
+    ``per_image`` image by image (then a small, far object's outline weighs as much as a near
+    one's)."""
     probabilities = logits.softmax(1)
     one_hot = F.one_hot(labels, logits.shape[1]).permute(0, 3, 1, 2).to(probabilities)
-    intersection = (probabilities * one_hot).sum((0, 2, 3))
-    total = probabilities.sum((0, 2, 3)) + one_hot.sum((0, 2, 3))
-    present = one_hot.sum((0, 2, 3)) > 0
+    axes = (2, 3) if per_image else (0, 2, 3)
+    intersection = (probabilities * one_hot).sum(axes)
+    total = probabilities.sum(axes) + one_hot.sum(axes)
+    present = one_hot.sum(axes) > 0
     dice = (2 * intersection + 1) / (total + 1)
     return 1 - dice[present].mean()
 
@@ -51,6 +54,7 @@ class SegmentationModule(L.LightningModule):
         image_size: the input's longer side the net was trained at (linked from
             ``data.image_size``; inference reduces images to it).
         dice_weight: weight of the Dice loss beside the cross-entropy.
+        dice_per_image: the Dice loss image by image instead of over the batch's pixels.
         max_loss: a training loss above this (or NaN) stops the run.
 
     Validation logs ``val/miou`` (the mean IoU over the objects, background excluded),
@@ -64,6 +68,7 @@ class SegmentationModule(L.LightningModule):
         objects: list[str] = DEFAULT_OBJECTS,
         image_size: int = 128,
         dice_weight: float = 1.0,
+        dice_per_image: bool = False,
         optimizer: OptimizerCallable = torch.optim.AdamW,
         lr_schedule: Literal["constant", "cosine"] = "cosine",
         warmup_steps: int = 100,
@@ -80,7 +85,7 @@ class SegmentationModule(L.LightningModule):
         self.objects = list(objects)
         self.image_size = image_size
         self.net = net(len(self.objects) + 1)
-        self.dice_weight = dice_weight
+        self.dice_weight, self.dice_per_image = dice_weight, dice_per_image
         self.optimizer_factory = optimizer
         self.lr_schedule = lr_schedule
         self.warmup_steps = warmup_steps
@@ -95,7 +100,8 @@ class SegmentationModule(L.LightningModule):
         return self.net(images)
 
     def loss(self, logits: Tensor, labels: Tensor) -> Tensor:
-        return F.cross_entropy(logits, labels) + self.dice_weight * dice_loss(logits, labels)
+        dice = dice_loss(logits, labels, self.dice_per_image)
+        return F.cross_entropy(logits, labels) + self.dice_weight * dice
 
     def setup(self, stage: str) -> None:
         datamodule = getattr(self.trainer, "datamodule", None)
