@@ -6,8 +6,9 @@ falls back to its coarse stage. Pixel centres follow ``geometry.camera`` (``+0.5
 keypoints sit on integer centres and are shifted once, in ``_keypoints``.
 
 - ``FeatureStage``: SIFT matches on the object, back-projected with both depth images, aligned
-  in 3D by RANSAC + Kabsch and refined on the reprojection error (position-based servoing on
-  matched points; ``ours+vs`` ships it).
+  in 3D by RANSAC + Kabsch and refined on the reprojection error jointly with the object's depth
+  surface (``joint_alignment``; position-based servoing on matched points; ``ours+vs`` ships
+  it).
 - ``PhotometricStage``: photometric direct visual servoing (Collewet and Marchand 2011): the
   error is the intensity difference on the object's region, the interaction matrix comes from
   image gradients and depth, and each look takes one Levenberg-Marquardt step.
