@@ -10,6 +10,7 @@ from wbvs_lightning.geometry import twist_to_transform
 from wbvs_lightning.recipe import View
 from wbvs_lightning.servo.fine import (
     FeatureStage,
+    PhotometricStage,
     depth_to_normals,
     joint_alignment,
     surface_samples,
@@ -92,3 +93,12 @@ def test_the_feature_stage_refines_with_depth_and_forgets_the_target_surface_wit
     assert stage.target_surface(target) is not first
     with pytest.raises(ValueError, match="depth_sigma_m=-1"):
         FeatureStage(K, depth_sigma_m=-1)
+
+
+def test_the_photometric_stage_forgets_its_prepared_target_with_k():
+    stage = PhotometricStage(K)
+    target = render_box(np.eye(4))
+    first = stage.target_image(target)
+    assert stage.target_image(target) is first
+    stage.set_intrinsics(K * np.array([[1.02], [1.02], [1.0]]))
+    assert stage.target_image(target)["focal"] == pytest.approx(1.02 * first["focal"])

@@ -100,6 +100,10 @@ class TargetCache:
             self.key, self.value = view, self.make(view)
         return self.value
 
+    def clear(self) -> None:
+        """Forget the value (it depended on something else that changed, e.g. ``K``)."""
+        self.key = self.value = None
+
 
 class _SiftMatcher:
     """SIFT keypoints on the (dilated) object mask and Lowe-ratio matches between two views.
@@ -264,6 +268,11 @@ def surface_samples(
     return points[rows, columns], normals[rows, columns]
 
 
+def _project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` pixels of ``(N, 3)`` camera-frame points."""
+    return points[:, :2] / points[:, 2:3] @ K[:2, :2].T + K[:2, 2]
+
+
 def _point_jacobian(points: np.ndarray) -> np.ndarray:
     """``(N, 3, 6)``: how points move under a small twist ``[v, w]`` applied on the left."""
     x, y, z = points.T
@@ -312,7 +321,7 @@ def joint_alignment(
         hessian, gradient = np.zeros((6, 6)), np.zeros(6)
         moved = surface_points @ rotation.T + translation
         normals = surface_normals @ rotation.T
-        pixels = moved[:, :2] / moved[:, 2:3] @ K[:2, :2].T + K[:2, 2]
+        pixels = _project(moved, K)
         columns, rows = np.floor(pixels[:, 0]).astype(int), np.floor(pixels[:, 1]).astype(int)
         inside = (columns >= 0) & (columns < width) & (rows >= 0) & (rows < height)
         columns, rows = np.clip(columns, 0, width - 1), np.clip(rows, 0, height - 1)
@@ -325,15 +334,16 @@ def joint_alignment(
             rows_d = np.einsum("ni,nij->nj", normals[used], _point_jacobian(moved[used]))
             hessian += rows_d.T @ rows_d / depth_sigma_m**2
             gradient += rows_d.T @ distance[used] / depth_sigma_m**2
-            spread = 1.4826 * float(np.median(np.abs(distance[used])))
-            gate = max(3 * spread, 0.002) if iteration >= 1 else gate
+            if iteration >= 1:
+                spread = 1.4826 * float(np.median(np.abs(distance[used])))
+                gate = max(3 * spread, 0.002)
         matched = points_b @ rotation.T + translation
         x, y, z = matched.T
         projection = np.zeros((len(matched), 2, 3))
         projection[:, 0, 0], projection[:, 0, 2] = K[0, 0] / z, -K[0, 0] * x / z**2
         projection[:, 1, 1], projection[:, 1, 2] = K[1, 1] / z, -K[1, 1] * y / z**2
         rows_p = (projection @ _point_jacobian(matched)).reshape(-1, 6)
-        error = (matched[:, :2] / z[:, None] @ K[:2, :2].T + K[:2, 2] - pixels_a).reshape(-1)
+        error = (_project(matched, K) - pixels_a).reshape(-1)
         hessian += rows_p.T @ rows_p / pixel_sigma**2
         gradient += rows_p.T @ error / pixel_sigma**2
         step = -np.linalg.solve(hessian + 1e-9 * np.eye(6), gradient)
@@ -397,7 +407,6 @@ class FeatureStage(FineStage):
         self.settle_px, self.doubt_m, self.doubt_deg = settle_px, doubt_m, doubt_deg
         self.matcher = _SiftMatcher(ratio, contrast_threshold)
         self.inliers = 0  # of the last estimate, for reports and tests
-        self.surface_support = 0  # surface points that supported the last refinement
         self.reset()
 
     def reset(self) -> None:
@@ -406,7 +415,7 @@ class FeatureStage(FineStage):
 
     def set_intrinsics(self, K: np.ndarray) -> None:
         super().set_intrinsics(K)
-        self.target_surface.key = None  # its points were back-projected with the old K
+        self.target_surface.clear()  # its points were back-projected with the old K
 
     def _surface(self, view: View) -> tuple[np.ndarray, np.ndarray]:
         return surface_samples(view, self.K, self.surface_points)
@@ -446,7 +455,7 @@ class FeatureStage(FineStage):
         T_cur_tar = self._reprojection_fit(transform, matched_target, matched_pixels)
         if self.depth_sigma_m == 0:
             return T_cur_tar
-        refined, self.surface_support = joint_alignment(
+        refined, _ = joint_alignment(
             T_cur_tar.numpy(),
             self.target_surface(target),
             current,
@@ -530,6 +539,10 @@ class PhotometricStage(FineStage):
 
     def reset(self) -> None:
         self.mu, self.last_cost, self.settled = self.mu0, math.inf, False
+
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        super().set_intrinsics(K)
+        self.target_image.clear()  # its focal length and centre were the old K's
 
     def _prepare(self, view: View) -> dict[str, np.ndarray]:
         """Grey image, mask and depth (the object's median where nothing is drawn) at
