@@ -175,3 +175,13 @@ def test_the_light_change_keeps_the_target_image_and_changes_the_current_ones(po
     red, blue = current.rgb[inside][:, 0].mean(), current.rgb[inside][:, 2].mean()
     assert red / blue > clean.rgb[inside][:, 0].mean() / clean.rgb[inside][:, 2].mean()
     assert math.isclose(float(np.linalg.norm(dim.direction)), 1.0)
+
+
+def test_standard_normal_is_seeded_and_has_unit_spread():
+    from wbvs_lightning.sim.world import standard_normal
+
+    a = standard_normal(np.random.default_rng(5), (200_000,))
+    assert a.dtype == np.float32
+    assert np.array_equal(a, standard_normal(np.random.default_rng(5), (200_000,)))
+    assert abs(a.mean()) < 0.02 and a.std() == pytest.approx(1.0, abs=0.02)
+    assert (np.abs(a) > 2).mean() == pytest.approx(0.0455, abs=0.005)  # a normal's tails

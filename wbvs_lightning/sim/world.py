@@ -14,6 +14,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
+from scipy.special import ndtri
 
 from .assets import ObjectAsset
 
@@ -322,10 +323,23 @@ def depth_edges(depth: np.ndarray, jump_m: float = EDGE_JUMP_M) -> np.ndarray:
     return edges
 
 
+# standard normal quantiles at the centres of 2**16 equal-probability bins (|z| <= 4.3)
+_NORMAL_QUANTILES = ndtri((np.arange(2**16) + 0.5) / 2**16).astype(np.float32)
+
+
+def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """Standard normal float32 samples of ``shape``, quantised to 2**16 equally likely values:
+    drawn as 16-bit integers, several times cheaper than ``rng.standard_normal`` for the
+    images of every render."""
+    return _NORMAL_QUANTILES[rng.integers(0, 2**16, size=shape, dtype=np.uint16)]
+
+
 def add_rgb_noise(rgb: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
-    """A noisy copy of a uint8 RGB image ``(H, W, 3)``: Gaussian, ``rgb_sigma`` grey levels."""
-    gaussian = rng.standard_normal(rgb.shape, dtype=np.float32)
-    return np.clip(rgb + (noise.rgb_sigma * gaussian + 0.5), 0, 255).astype(np.uint8)
+    """A noisy copy of a uint8 RGB image ``(H, W, 3)``: Gaussian, ``rgb_sigma`` grey levels,
+    rounded."""
+    levels = np.rint(noise.rgb_sigma * _NORMAL_QUANTILES).astype(np.int16)
+    offsets = levels[rng.integers(0, 2**16, size=rgb.shape, dtype=np.uint16)]
+    return np.clip(rgb.astype(np.int16) + offsets, 0, 255).astype(np.uint8)
 
 
 def add_sensor_noise(
@@ -335,7 +349,7 @@ def add_sensor_noise(
     noisy_rgb = add_rgb_noise(rgb, noise, rng)
     valid = depth > 0
     scale = np.float32(noise.depth_k) * depth * depth
-    noisy_depth = depth + rng.standard_normal(depth.shape, dtype=np.float32) * scale
+    noisy_depth = depth + standard_normal(rng, depth.shape) * scale
     holes = _dilate(depth_edges(depth), noise.edge_hole_px) if noise.edge_hole_px else 0
     holes = holes | (rng.random(depth.shape) < noise.dropout)
     return noisy_rgb, np.where(valid & ~holes, noisy_depth, 0.0).astype(np.float32)
