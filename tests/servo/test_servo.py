@@ -751,3 +751,104 @@ def test_cns_and_vitvs_success_on_hand_computed_cases():
     assert not vitvs_success(0.021, 6.0, 0.2, 60.0) and not vitvs_success(0.02, 6.1, 0.2, 60.0)
     assert vitvs_success(0.009, 0.9, 0.05, 5.0)  # not cut by 90 %, but strict
     assert not vitvs_success(0.011, 0.4, 0.05, 5.0)
+
+
+class ReducedCoarse(ScriptedCoarse):
+    """A scripted coarse stage that reads images of ``size`` px, as a learned one reads its
+    training renders' size."""
+
+    def __init__(self, degrees: list[float], size: int) -> None:
+        super().__init__(degrees)
+        self.size, self.sizes = size, []
+
+    def command(self, current, target):
+        self.sizes.append(current.rgb.shape[0])
+        return super().command(current, target)
+
+    def look_size(self):
+        return self.size
+
+    def set_intrinsics(self, K):
+        pass
+
+
+def test_a_reduced_coarse_look_hands_over_with_a_coarse_move_and_the_fine_stage_sees_full_images():
+    from wbvs_lightning.recipe import View
+
+    def view(size):
+        blank = np.zeros((size, size, 3), np.uint8), np.ones((size, size), bool)
+        return View(*blank, np.ones((size, size), np.float32), np.eye(4, dtype=np.float32))
+
+    reduced, full = view(2), view(4)
+    fine = ScriptedFine([True])
+    hybrid = HybridController(ReducedCoarse([40, 5], size=2), fine)
+    hybrid.reset()
+    assert hybrid.look_size() == 2
+    assert hybrid.command(reduced, full).stage == "coarse"
+    # the hand-over on a reduced look: its coarse move, the fine stage not asked (it reads
+    # full images), and full images from now on
+    handed = hybrid.command(reduced, full)
+    assert (handed.stage, handed.final) == ("coarse", False) and fine.sees == [True]
+    assert hybrid.look_size() is None
+    # the hand-over's coarse move proving unreachable: stay, and let the fine stage act next
+    stay = hybrid.unreachable(reduced, full)
+    assert np.array_equal(stay.T_world_cam, reduced.T_world_cam) and not stay.final
+    assert hybrid.command(full, full).stage == "fine"
+    # an unreachable command on a reduced look: stay, and look again with the full image
+    unreachable = HybridController(ReducedCoarse([40], size=2), ScriptedFine([True]))
+    unreachable.reset()
+    unreachable.command(reduced, full)
+    stay = unreachable.unreachable(reduced, full)
+    assert np.array_equal(stay.T_world_cam, reduced.T_world_cam) and not stay.final
+    assert unreachable.look_size() is None
+
+
+def test_view_intrinsics_scale_with_the_image_size():
+    from wbvs_lightning.recipe import View
+    from wbvs_lightning.servo.controllers import view_intrinsics
+
+    def view(size):
+        return View(np.zeros((size, size, 3), np.uint8), None, None, np.eye(4))
+
+    K = np.array([[400.0, 0, 190], [0, 410.0, 194], [0, 0, 1]])
+    scaled = view_intrinsics(K, view(256), view(384))
+    assert np.allclose(
+        scaled, [[400 * 2 / 3, 0, 190 * 2 / 3], [0, 410 * 2 / 3, 194 * 2 / 3], [0, 0, 1]]
+    )
+    assert (
+        view_intrinsics(K, view(384), view(384)) is K
+        and view_intrinsics(None, view(8), view(4)) is None
+    )
+
+
+def test_the_loop_renders_coarse_looks_at_the_stage_size_and_the_fine_ones_in_full(
+    kinematics, assets
+):
+    start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].double().numpy()
+    episode = Episode(
+        0, "003_cracker_box", list(HOME_Q), list(HOME_Q), start.tolist(), start.tolist()
+    )
+    scene = PandaScene(assets[0], RobotSceneConfig(image_size=64))
+    coarse = ReducedCoarse([20, 5], size=32)
+    hybrid = HybridController(coarse, ScriptedFine([True, True]))
+    result = run_episode(episode, assets[0], scene, kinematics, hybrid, LoopConfig(max_steps=4))
+    sizes = [v.rgb.shape[0] for v in result.views]
+    # target, start (reduced), after the first coarse move (reduced), after the hand-over's
+    # coarse move (full), after each fine move (full): the second is small, converged
+    assert result.stages == "CCFF" and result.status == "converged"
+    assert sizes == [64, 32, 32, 64, 64, 64] and coarse.sizes == [32, 32]
+    # the reduced look is the same camera: the object covers the same share of the image
+    full = scene.render(np.array(HOME_Q), 0)
+    small = scene.render(np.array(HOME_Q), 0, image_size=32)
+    assert small.mask.mean() == pytest.approx(full.mask.mean(), abs=0.02)
+    assert np.array_equal(small.T_world_cam, full.T_world_cam)
+    # without reduced looks every image is the camera's
+    plain = run_episode(
+        episode,
+        assets[0],
+        scene,
+        kinematics,
+        HybridController(ReducedCoarse([20, 5], size=32), ScriptedFine([True] * 3)),
+        LoopConfig(max_steps=4, reduced_looks=False),
+    )
+    assert {v.rgb.shape[0] for v in plain.views} == {64}

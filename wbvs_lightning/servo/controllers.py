@@ -55,12 +55,28 @@ class Controller:
         return None
 
     def set_intrinsics(self, K: np.ndarray) -> None:
-        """The ``(3, 3)`` camera matrix to believe from now on (the loop sets it per
-        episode; a perturbed episode's may be off the camera's)."""
+        """The ``(3, 3)`` camera matrix to believe from now on, of the camera's own resolution
+        (the target image's; the loop sets it per episode; a perturbed episode's may be off
+        the camera's)."""
 
     def returned(self) -> None:
         """The loop undid the last move (it lost the object): the camera is back where it
         was when that move was commanded."""
+
+    def look_size(self) -> int | None:
+        """The image size (px) the next current image needs to have, where this controller
+        needs less than the camera's resolution; ``None``: the camera's own."""
+        return None
+
+
+def view_intrinsics(K: np.ndarray | None, view: View, target: View) -> np.ndarray | None:
+    """``K`` of ``target``'s resolution turned into ``view``'s, the same camera streaming fewer
+    pixels: focal lengths and principal point scaled by the ratio of the image sizes (exact
+    with pixel centres at ``+0.5``)."""
+    if K is None or view.rgb.shape[:2] == target.rgb.shape[:2]:
+        return K
+    (height, width), (target_height, target_width) = view.rgb.shape[:2], target.rgb.shape[:2]
+    return np.diag([width / target_width, height / target_height, 1.0]) @ K
 
 
 class OracleController(Controller):
@@ -126,8 +142,8 @@ class LearnedController(Controller):
             self.prepared_target = TargetCache(self._target)  # prepared with the old K
         self.K = np.asarray(K, dtype=np.float64)
 
-    def _prepare(self, view: View) -> dict[str, torch.Tensor]:
-        return self.estimator.prepare(view.rgb[None], view.mask[None], self.K)
+    def _prepare(self, view: View, K: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+        return self.estimator.prepare(view.rgb[None], view.mask[None], self.K if K is None else K)
 
     def _target(self, view: View) -> dict[str, torch.Tensor]:
         return self.estimator.embed(self._prepare(view))
@@ -144,12 +160,17 @@ class LearnedController(Controller):
     def command(self, current: View, target: View) -> Command | None:
         if not current.mask.any() or not target.mask.any():
             return None
-        src, tar = self._prepare(current), self.prepared_target(target)
+        src = self._prepare(current, view_intrinsics(self.K, current, target))
+        tar = self.prepared_target(target)
         pose = self.estimator.pose_between(src, tar)
         distance = torch.tensor([object_distance(current)], dtype=torch.float64)
         T_cur_tar = self.estimator.transform_between(pose, src, tar, distance)[0]
         T_world_cam = torch.from_numpy(current.T_world_cam).double()
         return Command((T_world_cam @ T_cur_tar).float().numpy(), "coarse")
+
+    def look_size(self) -> int:
+        """The training renders' size: the model reduces every image to that camera."""
+        return self.render.render_size
 
 
 class HybridController(Controller):
@@ -165,7 +186,9 @@ class HybridController(Controller):
     times the thresholds). Before then a local stage does not act on a look whose coarse step
     is larger: a hand-over that came from a stall far from the target leaves the coarse stage
     leading. Once located, a far coarse jump is a wrong estimate, and the arm holds still
-    instead (``None``)."""
+    instead (``None``). Until the hand-over it asks for the coarse stage's image size
+    (``look_size``); a hand-over decided on such a reduced look takes that look's coarse move,
+    and the fine stage acts from the next look, at the camera's resolution."""
 
     def __init__(
         self,
@@ -197,6 +220,8 @@ class HybridController(Controller):
         stalled, self.last_move = move >= self.last_move, move
         if move < 1 or stalled:
             self.handed_over = True
+            if _reduced(current, target):  # the fine stage acts from the next, full image
+                return Command(coarse.T_world_cam, "coarse", final=False)
             return self._handed_over(current, target, coarse)
         return Command(coarse.T_world_cam, "coarse", final=False)
 
@@ -222,6 +247,11 @@ class HybridController(Controller):
     def returned(self) -> None:
         self.last_move = np.inf  # the move undone does not count as one that stalled
 
+    def look_size(self) -> int | None:
+        """The coarse stage's size until the hand-over, then the camera's own for the fine
+        stage."""
+        return None if self.handed_over else self.coarse.look_size()
+
     def _move(self, command: Command, current: View) -> float:
         """The commanded move in units of the hand-over thresholds: below 1 is small."""
         rotation, translation = pose_errors(
@@ -235,11 +265,20 @@ class HybridController(Controller):
 
     def unreachable(self, current: View, target: View) -> Command | None:
         """An unreachable coarse command is a wrong estimate (the target is reachable): the
-        fine stage takes over, if it can see enough."""
+        fine stage takes over, if it can see enough (after a reduced look, from the next, full
+        one, the hand-over's coarse move included)."""
+        if _reduced(current, target):  # a coarse move: stay, and look again with the full image
+            self.handed_over = True
+            return Command(current.T_world_cam, "coarse", final=False)
         if self.handed_over:
             return None
         self.handed_over = True
         return self._fine(current, target)
+
+
+def _reduced(current: View, target: View) -> bool:
+    """Whether ``current`` has fewer pixels than ``target`` (a coarse stage's look)."""
+    return current.rgb.shape[0] < target.rgb.shape[0]
 
 
 # a learned controller's name -> the LightningModule its checkpoint must hold

@@ -30,7 +30,11 @@ class LoopConfig:
     up to ``hold_steps`` looks in a row (each a step), before the episode ends
     ``lost_object``. Where it cannot act just after a move (the move took the object out of
     view: a wrong estimate), the arm first returns to the joints that move started from and
-    takes the next move at half the length, up to ``returns`` times in a row (each a step)."""
+    takes the next move at half the length, up to ``returns`` times in a row (each a step).
+    With ``reduced_looks``, a current image that only a learned coarse stage reads is taken at
+    that stage's own resolution (``Controller.look_size``: its training renders' size) where
+    that is below the camera's, as a camera's lower-resolution mode; the target image and
+    every other current image have the camera's resolution."""
 
     max_steps: int = 30
     coarse_gain: float = 1.0
@@ -41,6 +45,7 @@ class LoopConfig:
     stop_rotation_deg: float = 0.3
     hold_steps: int = 5
     returns: int = 2
+    reduced_looks: bool = True
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:
@@ -237,9 +242,14 @@ def run_episode(
             return view
         return masks.apply(view, episode.object_id)
 
+    def look_size() -> int | None:
+        size = controller.look_size() if config.reduced_looks else None
+        return size if size is not None and size < scene.config.image_size else None
+
+    controller.reset()
     target = segmented(scene.render(np.asarray(episode.q_target)), target=True)
     q = np.asarray(episode.q_start, dtype=np.float64)
-    current = segmented(scene.render(q, 0))
+    current = segmented(scene.render(q, 0, look_size()))
     points = transform_points(
         torch.from_numpy(scene.T_world_object), torch.from_numpy(asset.points)
     )
@@ -268,14 +278,13 @@ def run_episode(
         timing["ik"] += time.perf_counter() - started
         return found
 
-    controller.reset()
     views, step_adds = [target, current], [add_of(current)]
     status, stages, backoffs, held = "max_steps", "", 0, 0
     moved_from, returned = None, 0  # the joints the last move started from; returns in a row
 
     def look() -> View:
         started = time.perf_counter()
-        view = scene.render(q, len(views) - 1)
+        view = scene.render(q, len(views) - 1, look_size())
         timing["render"] += time.perf_counter() - started
         started = time.perf_counter()
         view = segmented(view)

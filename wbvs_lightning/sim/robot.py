@@ -433,18 +433,25 @@ class PandaScene:
         self._object.set_pose(sapien.Pose(self.T_world_object[:3, 3].tolist()))
         hand = next(link for link in self._robot.get_links() if link.name == HAND_LINK)
         self._hand = hand
-        size = self.config.image_size
-        self._camera = scene.add_mounted_camera(
-            "wrist",
-            hand.entity,
-            opencv_to_sapien_pose(T_HAND_CAM.numpy()),
-            size,
-            size,
-            math.radians(self.config.fov_deg),
-            0.01,
-            10.0,
-        )
         self._scene = scene
+        self._cameras = {}  # image size -> a wrist camera of that resolution
+        self.camera(self.config.image_size)
+
+    def camera(self, image_size: int):
+        """The wrist camera streaming ``image_size`` px images: the same pose and field of view
+        as the camera's own resolution (a camera's lower-resolution mode), added on first use."""
+        if image_size not in self._cameras:
+            self._cameras[image_size] = self.scene.add_mounted_camera(
+                f"wrist_{image_size}",
+                self._hand.entity,
+                opencv_to_sapien_pose(T_HAND_CAM.numpy()),
+                image_size,
+                image_size,
+                math.radians(self.config.fov_deg),
+                0.01,
+                10.0,
+            )
+        return self._cameras[image_size]
 
     @property
     def scene(self):
@@ -484,20 +491,22 @@ class PandaScene:
         if occluder is not None:
             self._occluder = build_occluder(self._scene, occluder, self.config.fov_deg)
 
-    def render(self, q: np.ndarray, step: int | None = None) -> View:
+    def render(self, q: np.ndarray, step: int | None = None, image_size: int | None = None) -> View:
         """The wrist camera's view at joints ``q``: RGB, object mask, depth, OpenCV pose.
         ``step`` ``None`` is the target image, under the scene's own light; ``k`` is current
         image ``k`` (0: the start), under the staged light change and occluder. Sensor noise
-        (staged) goes on both."""
+        (staged) goes on both. ``image_size``: the camera's resolution for this image (``None``:
+        ``config.image_size``)."""
         self.set_joints(q)
+        camera = self.camera(image_size or self.config.image_size)
         perturbation = self.perturbation
         light = None if perturbation is None or step is None else perturbation.light
         set_light(self._scene, self._light, light, self._default_light_pose)
-        pose = sapien_to_opencv_pose(self._camera.get_global_pose())
+        pose = sapien_to_opencv_pose(camera.get_global_pose())
         if self._occluder is not None:
             self._place_occluder(pose, step)
         self._scene.update_render()
-        rgb, mask, depth, _ = take_picture(self._camera, self._object.per_scene_id)
+        rgb, mask, depth, _ = take_picture(camera, self._object.per_scene_id)
         if perturbation is not None and perturbation.noise is not None:
             image = 0 if step is None else step + 1
             rgb, depth = add_sensor_noise(
