@@ -216,7 +216,7 @@ def test_wrong_checkpoint_kind_is_refused(tmp_path):
     assert np.linalg.norm(command.T_world_cam[:3, 3] - start[:3, 3]) < 0.5
     # the batch goes to the model's device
     controller.model.to("meta")
-    assert controller._prepare(view)["image"].device.type == "meta"
+    assert controller._prepare(view, controller.K)["image"].device.type == "meta"
 
 
 def offset_episode(kinematics, start, T_start_offset) -> Episode:

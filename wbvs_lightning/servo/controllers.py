@@ -142,11 +142,11 @@ class LearnedController(Controller):
             self.prepared_target = TargetCache(self._target)  # prepared with the old K
         self.K = np.asarray(K, dtype=np.float64)
 
-    def _prepare(self, view: View, K: np.ndarray | None = None) -> dict[str, torch.Tensor]:
-        return self.estimator.prepare(view.rgb[None], view.mask[None], self.K if K is None else K)
+    def _prepare(self, view: View, K: np.ndarray | None) -> dict[str, torch.Tensor]:
+        return self.estimator.prepare(view.rgb[None], view.mask[None], K)
 
     def _target(self, view: View) -> dict[str, torch.Tensor]:
-        return self.estimator.embed(self._prepare(view))
+        return self.estimator.embed(self._prepare(view, self.K))
 
     def check_camera(self, fov_deg: float) -> None:
         """The camera must see as the training renders did (the same field of view)."""

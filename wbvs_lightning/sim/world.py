@@ -14,7 +14,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
-from scipy.special import ndtri
+import torch
 
 from .assets import ObjectAsset
 
@@ -324,21 +324,30 @@ def depth_edges(depth: np.ndarray, jump_m: float = EDGE_JUMP_M) -> np.ndarray:
 
 
 # standard normal quantiles at the centres of 2**16 equal-probability bins (|z| <= 4.3)
-_NORMAL_QUANTILES = ndtri((np.arange(2**16) + 0.5) / 2**16).astype(np.float32)
+_NORMAL_QUANTILES = (
+    torch.special.ndtri((torch.arange(2**16, dtype=torch.float64) + 0.5) / 2**16)
+    .numpy()
+    .astype(np.float32)
+)
+
+
+def _quantile_indices(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """Equally likely indices into ``_NORMAL_QUANTILES``, 16-bit integers of ``shape``."""
+    return rng.integers(0, 2**16, size=shape, dtype=np.uint16)
 
 
 def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
     """Standard normal float32 samples of ``shape``, quantised to 2**16 equally likely values:
     drawn as 16-bit integers, several times cheaper than ``rng.standard_normal`` for the
     images of every render."""
-    return _NORMAL_QUANTILES[rng.integers(0, 2**16, size=shape, dtype=np.uint16)]
+    return _NORMAL_QUANTILES[_quantile_indices(rng, shape)]
 
 
 def add_rgb_noise(rgb: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
     """A noisy copy of a uint8 RGB image ``(H, W, 3)``: Gaussian, ``rgb_sigma`` grey levels,
-    rounded."""
+    rounded (``standard_normal``'s samples, as whole grey levels)."""
     levels = np.rint(noise.rgb_sigma * _NORMAL_QUANTILES).astype(np.int16)
-    offsets = levels[rng.integers(0, 2**16, size=rgb.shape, dtype=np.uint16)]
+    offsets = levels[_quantile_indices(rng, rgb.shape)]
     return np.clip(rgb.astype(np.int16) + offsets, 0, 255).astype(np.uint8)
 
 
