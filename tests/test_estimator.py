@@ -1,6 +1,7 @@
 """The Python API answers as the servo controller does, for images of any size and camera."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import torch
 
 import wbvs_lightning
 from tests.test_cli import ROOT, fit
-from wbvs_lightning.estimator import PoseEstimator
+from wbvs_lightning.estimator import MAX_LIGHT_GAIN, PoseEstimator, match_light
 from wbvs_lightning.servo.controllers import LearnedController
 from wbvs_lightning.servo.fine import object_distance
 from wbvs_lightning.sim.assets import load_objects
@@ -246,3 +247,72 @@ def test_float_images_in_0_1_answer_as_their_uint8(estimator, views):
     as_uint8 = estimator.relative_pose(a.rgb, a.mask, b.rgb, b.mask, distance_a=0.5)
     as_float = estimator.relative_pose(a.rgb / 255.0, a.mask, b.rgb / 255.0, b.mask, distance_a=0.5)
     np.testing.assert_allclose(as_float, as_uint8, atol=1e-6)
+
+
+def _relit(rgb: np.ndarray, gains) -> np.ndarray:
+    return np.clip(np.rint(rgb * np.asarray(gains)), 0, 255).astype(np.uint8)
+
+
+def test_match_light_undoes_a_change_of_light_seen_around_the_object():
+    rng = np.random.default_rng(3)
+    reference = rng.integers(40, 180, (2, 96, 96, 3)).astype(np.uint8)
+    masks = np.zeros((2, 96, 96), bool)
+    masks[:, 30:60, 20:70] = True
+    gains = [[0.5, 0.8, 1.3], [1.2, 1.0, 0.4]]
+    relit = np.stack([_relit(image, g) for image, g in zip(reference, gains, strict=True)])
+    matched = match_light(relit, masks, reference, masks)
+    # the object's pixels too: one gain per channel, read from the scene around it
+    assert np.abs(matched.astype(int) - reference).max() <= 3
+    assert np.abs(matched.astype(int) - reference).mean() < 1.0
+
+    # one reference for a batch of images of another size (the same scene at 2x the pixels)
+    def doubled(array):
+        return np.repeat(np.repeat(array, 2, 1), 2, 2)
+
+    large = match_light(doubled(relit), doubled(masks), reference[1:], masks[1:])
+    assert large.shape == doubled(relit).shape
+    assert np.abs(large[1].astype(int) - doubled(reference)[1]).mean() < 1.0
+    np.testing.assert_array_equal(match_light(reference, masks, reference, masks), reference)
+
+
+def test_match_light_leaves_what_only_the_object_or_only_its_surroundings_show():
+    """Another face of the object, or another surface around it, is the view's, not the
+    light's; a change both show is the light's, its gains clipped."""
+    masks = np.zeros((1, 64, 64), bool)
+    masks[:, 20:40, 20:40] = True
+    image = np.full((1, 64, 64, 3), 100, np.uint8)
+    other_face = image.copy()
+    other_face[masks] = [180, 60, 100]
+    np.testing.assert_array_equal(match_light(image, masks, other_face, masks), image)
+    other_table = np.where(masks[..., None], image, np.uint8(160))
+    np.testing.assert_array_equal(match_light(image, masks, other_table, masks), image)
+    mixed = np.where(masks[..., None], np.uint8(50), image + np.uint8(100))  # darker, brighter
+    np.testing.assert_array_equal(match_light(image, masks, mixed, masks), image)
+    dark = np.full((1, 64, 64, 3), 10, np.uint8)
+    bright = np.full((1, 64, 64, 3), 250, np.uint8)
+    # 250 / 10 on both regions, clipped to MAX_LIGHT_GAIN
+    assert (match_light(dark, masks, bright, masks) == 10 * MAX_LIGHT_GAIN).all()
+    nowhere = np.zeros_like(masks)
+    np.testing.assert_array_equal(match_light(dark, nowhere, bright, nowhere), dark)
+
+
+def test_a_current_image_under_another_light_gives_the_same_command(estimator, views):
+    """The servo controller and the API bring the current image back to the target's light
+    before the model sees it; turned off, the model sees the changed colours."""
+    current, target = views[0], views[1]
+    relit = replace(current, rgb=_relit(current.rgb, [0.6, 0.9, 1.4]))
+    assert np.median(current.rgb[~current.mask], 0).min() > 20  # a scene to read it from
+    on = LearnedController(estimator.model, estimator.render, estimator.pair, "ours")
+    off = LearnedController(
+        estimator.model, estimator.render, estimator.pair, "ours", match_light=False
+    )
+    K = estimator.render.render_K.numpy()
+    for controller in (on, off):
+        controller.set_intrinsics(K)
+    same = on.command(current, target).T_world_cam
+    np.testing.assert_allclose(on.command(relit, target).T_world_cam, same, atol=2e-3)
+    api = estimator.relative_pose(relit.rgb, relit.mask, target.rgb, target.mask)
+    plain = estimator.relative_pose(current.rgb, current.mask, target.rgb, target.mask)
+    np.testing.assert_allclose(api, plain, atol=2e-3)
+    seen = off._prepare(relit, K)["image"]
+    assert (seen - off._prepare(current, K)["image"]).abs().max() > 0.1

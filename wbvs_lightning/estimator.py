@@ -128,6 +128,58 @@ def _rigid(T: Array) -> Tensor:
     return torch.from_numpy(matrix)
 
 
+MAX_LIGHT_GAIN = 4.0  # the most a channel is brightened or darkened by match_light
+
+
+SURROUNDINGS = 0.5  # the ring match_light reads, in units of the object's sqrt(area) in px
+
+
+def _light_medians(images: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """``(B, 2, 3)`` per-channel medians of uint8 ``images`` ``(B, H, W, 3)`` over each object
+    mask ``(B, H, W)`` (``[:, 0]``) and over the ring around it, ``SURROUNDINGS`` times the
+    object's size wide (``[:, 1]``), sampled on a grid of about 128 px a side; NaN where a
+    region holds no pixel."""
+    import cv2
+
+    step = max(1, min(images.shape[1:3]) // 128)
+    images, masks = images[:, ::step, ::step], masks[:, ::step, ::step]
+    medians = np.full((len(images), 2, 3), np.nan)
+    for index, (image, mask) in enumerate(zip(images, masks, strict=True)):
+        width = max(1, round(SURROUNDINGS * float(np.sqrt(mask.sum()))))
+        kernel = np.ones((2 * width + 1, 2 * width + 1), np.uint8)
+        ring = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
+        for region, pixels in enumerate((image[mask], image[ring])):
+            for channel in range(3) if len(pixels) else ():
+                counts = np.bincount(pixels[:, channel], minlength=256).cumsum()
+                medians[index, region, channel] = np.searchsorted(counts, (len(pixels) + 1) / 2)
+    return medians
+
+
+def match_light(
+    images: np.ndarray, masks: np.ndarray, reference: np.ndarray, reference_masks: np.ndarray
+) -> np.ndarray:
+    """``images`` ``(B, H, W, 3)`` uint8 brought to the light of ``reference`` (``(B, h, w, 3)``,
+    or one for all), each colour channel scaled by one gain: a change of the light's
+    intensity and colour temperature is, per channel, close to one gain (von Kries). The gain
+    is what the object (``masks`` ``(B, H, W)`` against ``reference_masks``) and the ring of
+    scene around it (mostly the table it stands on) agree on, channel by channel: the smaller
+    of their two median ratios where both brighten or both darken, else none. A light change
+    shows on both; another face of the object, or another surface behind it, shows on one only
+    and is the view's, not the light's. Gains are clipped to ``1 / MAX_LIGHT_GAIN ..
+    MAX_LIGHT_GAIN``; a region empty or black in a channel gives that channel no gain."""
+    import cv2
+
+    medians = _light_medians(images, masks)
+    ratios = _light_medians(reference, reference_masks) / np.maximum(medians, 1)
+    logs = np.log(np.clip(np.nan_to_num(ratios, nan=1.0), 1 / MAX_LIGHT_GAIN, MAX_LIGHT_GAIN))
+    logs = np.where(medians < 1, 0.0, logs)
+    agreed = np.where(logs[:, 0] * logs[:, 1] > 0, 1.0, 0.0) * np.sign(logs[:, 0])
+    gains = np.exp(agreed * np.abs(logs).min(1))
+    tables = np.clip(np.rint(np.arange(256)[:, None] * gains[:, None, :]), 0, 255)
+    tables = tables.astype(np.uint8)[:, :, None, :]  # (B, 256, 1, 3): cv2.LUT's layout
+    return np.stack([cv2.LUT(image, table) for image, table in zip(images, tables, strict=True)])
+
+
 def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
     masks = _numpy(masks).astype(bool)
     masks = masks.reshape(images.shape[:3]) if masks.size == images[..., 0].size else masks
@@ -161,7 +213,8 @@ class PoseEstimator:
     camera), centred on the object's mask when the model was trained centred, and reduced to
     the training image size, as in training; the answer is turned back into the cameras of the
     images passed. With a ``segmenter``, a mask left out (``None``) is the segmenter's mask of
-    ``object_id`` in that image.
+    ``object_id`` in that image. With ``match_light``, the first image of a pair is first
+    brought to the second's light (``match_light``: one gain a colour channel).
     """
 
     def __init__(
@@ -170,11 +223,13 @@ class PoseEstimator:
         render: RenderConfig,
         pair: PairConfig,
         segmenter: MaskPredictor | None = None,
+        match_light: bool = True,
     ) -> None:
         self.model = model.eval()
         self.render = render
         self.pair = pair
         self.segmenter = segmenter
+        self.match_light = match_light
 
     def mask(self, image: Array, object_id: str | None) -> np.ndarray:
         """The segmenter's bool mask ``(H, W)`` / ``(B, H, W)`` of ``object_id`` in RGB
@@ -305,8 +360,10 @@ class PoseEstimator:
         self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None, object_id=None
     ) -> Tensor:
         rgb_a, rgb_b = _batched_images(image_a), _batched_images(image_b)
-        mask_a = self.mask(rgb_a, object_id) if mask_a is None else mask_a
-        mask_b = self.mask(rgb_b, object_id) if mask_b is None else mask_b
+        mask_a = _batched_masks(self.mask(rgb_a, object_id) if mask_a is None else mask_a, rgb_a)
+        mask_b = _batched_masks(self.mask(rgb_b, object_id) if mask_b is None else mask_b, rgb_b)
+        if self.match_light:
+            rgb_a = match_light(rgb_a, mask_a, rgb_b, mask_b)
         (height_a, width_a), (height_b, width_b) = rgb_a.shape[1:3], rgb_b.shape[1:3]
         if K is not None and K_b is None and (height_a, width_a) != (height_b, width_b):
             raise ValueError(
@@ -347,13 +404,16 @@ def _like(transform: Tensor, images: Array) -> Array:
     return result if isinstance(images, Tensor) else result.numpy()
 
 
-def load(checkpoint: str | Path, segmenter: str | Path | None = None) -> PoseEstimator:
+def load(
+    checkpoint: str | Path, segmenter: str | Path | None = None, match_light: bool = True
+) -> PoseEstimator:
     """The model of a ``fit`` checkpoint as a ``PoseEstimator`` (on the CPU; ``.to("cuda")``);
     ``segmenter``: a checkpoint of ``fit -c sweeps/segment.yaml`` trained on (at least) the
-    model's objects, which then finds the masks left out."""
+    model's objects, which then finds the masks left out; ``match_light``: bring each first
+    image to its pair's second image's light (``match_light``)."""
     run = load_run(checkpoint)
     masks = None
     if segmenter is not None:
         masks = MaskPredictor.load(segmenter)
         masks.check_objects(run.objects, f"the objects of the pose model {checkpoint}")
-    return PoseEstimator(run.model, run.render, run.pair, masks)
+    return PoseEstimator(run.model, run.render, run.pair, masks, match_light)

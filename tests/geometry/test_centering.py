@@ -9,6 +9,7 @@ from wbvs_lightning.geometry import (
     centred_camera_pose,
     centred_pose_to_transform,
     homography_apply,
+    homography_to_grid,
     intrinsics_from_fov,
     masks_to_centering,
     pixels_to_rays,
@@ -71,6 +72,26 @@ def test_homography_inverse_round_trip():
     )
     back = warp_images(warp_images(image, identity_scale), torch.linalg.inv(identity_scale))
     assert torch.allclose(back[..., 8:-8, 8:-8], image[..., 8:-8, 8:-8], atol=2e-2)
+
+
+def test_homography_to_grid_samples_each_output_pixel_centre_at_its_source():
+    K = intrinsics_from_fov(math.radians(60), 48, 32)
+    R = rays_to_centering_rotation(
+        torch.nn.functional.normalize(torch.randn(4, 3) * 0.2 + torch.tensor([0, 0, 1.0]), dim=-1)
+    )
+    H = centering_to_homography(K.expand(4, 3, 3), R, torch.rand(4) + 0.5)
+    grid = homography_to_grid(H, (32, 48), (20, 24))
+    assert grid.shape == (4, 20, 24, 2)
+    v, u = torch.meshgrid(torch.arange(20.0), torch.arange(24.0), indexing="ij")
+    centres = torch.stack([u, v], -1).reshape(1, -1, 2).expand(4, -1, -1) + 0.5
+    source = homography_apply(torch.linalg.inv(H), centres).reshape(4, 20, 24, 2)
+    expected = 2 * source / torch.tensor([48.0, 32.0]) - 1
+    torch.testing.assert_close(grid, expected, atol=1e-4, rtol=1e-4)
+    # the identity samples every pixel at its own centre
+    identity = homography_to_grid(torch.eye(3)[None], (32, 48))
+    image = torch.rand(1, 3, 32, 48)
+    sampled = torch.nn.functional.grid_sample(image, identity, align_corners=False)
+    torch.testing.assert_close(sampled, image, atol=1e-5, rtol=0)
 
 
 def test_virtual_camera_looks_along_the_centroid_ray():

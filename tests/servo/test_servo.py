@@ -704,7 +704,12 @@ def test_two_runs_into_one_folder_one_refuses_and_ctrl_c_keeps_every_row(tmp_pat
             assert first.poll() is None and time.monotonic() < deadline, what
             time.sleep(0.2)
 
-    first = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    def interruptible() -> None:  # a shell's background job inherits SIGINT ignored
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    first = subprocess.Popen(
+        command, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT, preexec_fn=interruptible
+    )
     lock = out / ".lock"
     wait_for(lambda: lock.is_file() and lock.read_text() == str(first.pid), "the first's lock")
     first.send_signal(signal.SIGSTOP)  # held mid-run, however fast this machine is

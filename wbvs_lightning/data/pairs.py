@@ -10,11 +10,11 @@ from torch import Tensor
 from ..geometry import (
     centering_to_homography,
     centred_camera_pose,
+    homography_to_grid,
     masks_to_centering,
     poses_to_relative,
     rotation_angle,
     transform_to_pose7,
-    warp_images,
 )
 from ..recipe import PairConfig, RenderConfig, View
 
@@ -75,8 +75,9 @@ def prepare_views(
         or tuple(images.shape[-2:]) != size
         or not torch.allclose(homography, torch.eye(3))
     ):
-        images = warp_images(images, homography, size=size)
-        masks = warp_images(masks[:, None].float(), homography, mode="nearest", size=size)
+        grid = homography_to_grid(homography, tuple(images.shape[-2:]), size)  # one for both
+        images = F.grid_sample(images, grid, mode="bilinear", align_corners=False)
+        masks = F.grid_sample(masks[:, None].float(), grid, mode="nearest", align_corners=False)
         masks = masks[:, 0] > 0.5
     if render.supersample > 1:
         images = F.avg_pool2d(images, render.supersample)

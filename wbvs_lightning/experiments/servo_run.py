@@ -111,6 +111,7 @@ def run_benchmark(
     handover_m: float = HANDOVER_M,
     masks: str = "simulator",
     segmenter: str | Path | None = None,
+    match_light: bool = True,
 ) -> dict:
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
@@ -130,7 +131,9 @@ def run_benchmark(
     episodes, scene_config = load_episodes(source, known, objects)
     scene_config = scene_config.with_image_size(wrist_image_size)
     K = scene_config.K.numpy()
-    controller = make_controller(controller_kind, checkpoint, K, fine, handover_deg, handover_m)
+    controller = make_controller(
+        controller_kind, checkpoint, K, fine, handover_deg, handover_m, match_light
+    )
     learned = controller.coarse if isinstance(controller, HybridController) else controller
     if isinstance(learned, LearnedController):
         learned.check_camera(scene_config.fov_deg)
@@ -153,6 +156,8 @@ def run_benchmark(
         if isinstance(controller, HybridController)
         else None,
     }
+    if isinstance(learned, LearnedController):  # (folders from before the option: no such key)
+        identity["match_light"] = match_light
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
         identity |= {
             "masks": predicted.source,

@@ -225,6 +225,7 @@ def servo(
     asset_root: str | None = None,
     masks: str = "simulator",
     segmenter: str | None = None,
+    match_light: bool = True,
 ) -> None:
     """Closed-loop servo benchmark of a controller over an episodes file.
 
@@ -245,6 +246,8 @@ def servo(
             image) or predicted-current (the target image keeps the simulator's, as a mask a
             user draws once).
         segmenter: checkpoint of fit -c sweeps/segment.yaml, for predicted masks.
+        match_light: the learned stage first brings each current image to the target image's
+            light (one gain a colour channel, as the object and the scene around it agree).
     """
     out = out or default_out(controller, episodes, ckpt, masks)
     run_benchmark(
@@ -261,6 +264,7 @@ def servo(
         handover_m=handover_m,
         masks=masks,
         segmenter=segmenter,
+        match_light=match_light,
     )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")

@@ -16,7 +16,6 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.nn.utils.rnn import pad_sequence
 
-from .camera import pixels_to_rays
 from .poses import rotation_translation_to_transform
 from .rotations import axis_angle_to_matrix, quaternion_to_matrix
 
@@ -57,6 +56,12 @@ def _pixel_centres(height: int, width: int, device: torch.device) -> Tensor:
     return torch.stack([u, v], -1).reshape(-1, 2).float() + 0.5
 
 
+def _unit_rays(K_inv: Tensor, pixels: Tensor) -> Tensor:
+    """Unit rays ``(B, 3)`` through pixels ``(B, 2)`` of cameras ``K^-1`` ``(B, 3, 3)``."""
+    rays = K_inv[..., :2] @ pixels[..., None] + K_inv[..., 2:]
+    return rays[..., 0] / rays[..., 0].norm(dim=-1, keepdim=True)
+
+
 @dataclass
 class Centering:
     """Result of ``masks_to_centering``: all tensors are batched over the first dimension."""
@@ -86,26 +91,28 @@ def masks_to_centering(
         empty = torch.nonzero(counts == 0).flatten().tolist()
         raise ValueError(f"cannot centre empty masks (batch items {empty}): the object is not seen")
     K = K.expand(batch, 3, 3).to(masks.device, torch.float32)
+    K_inv = torch.linalg.inv(K)
     # the mask's pixel centres, padded to a common count with zero weight
     grid = _pixel_centres(height, width, masks.device)
     pixels = pad_sequence([grid[m.flatten()] for m in masks], batch_first=True)
     weights = pad_sequence(
         [torch.ones(int(c), device=masks.device) for c in counts], batch_first=True
     )
+    u, v = pixels[..., 0], pixels[..., 1]
     centroid = (weights[..., None] * pixels).sum(1) / counts[:, None]
-    rotation = rays_to_centering_rotation(pixels_to_rays(K, centroid[:, None])[:, 0])
-    ones = torch.ones(batch, device=masks.device)
+    rotation = rays_to_centering_rotation(_unit_rays(K_inv, centroid))
     for step in range(iterations + 1):
-        H = centering_to_homography(K, rotation, ones)
-        homogeneous = torch.cat([pixels, torch.ones_like(pixels[..., :1])], -1) @ H.transpose(1, 2)
-        # local area change of a homography: det(H) / w^3
-        area_factor = (torch.linalg.det(H)[:, None] / homogeneous[..., 2] ** 3).abs()
-        area_weights = weights * area_factor
+        H = K @ rotation @ K_inv  # the centering homography without the zoom
+        w = H[:, 2, 0, None] * u + H[:, 2, 1, None] * v + H[:, 2, 2, None]
+        # local area change of a homography: det(H) / w^3, and det(H) = det(R) = 1
+        area_weights = weights / w.abs() ** 3
         if step == iterations:
             break
-        warped = homogeneous[..., :2] / homogeneous[..., 2:3]
-        warped_centroid = (area_weights[..., None] * warped).sum(1) / area_weights.sum(1, True)
-        correction = rays_to_centering_rotation(pixels_to_rays(K, warped_centroid[:, None])[:, 0])
+        x = (H[:, 0, 0, None] * u + H[:, 0, 1, None] * v + H[:, 0, 2, None]) / w
+        y = (H[:, 1, 0, None] * u + H[:, 1, 1, None] * v + H[:, 1, 2, None]) / w
+        total = area_weights.sum(1)
+        warped_centroid = torch.stack([(area_weights * x).sum(1), (area_weights * y).sum(1)], -1)
+        correction = rays_to_centering_rotation(_unit_rays(K_inv, warped_centroid / total[:, None]))
         rotation = correction @ rotation
     scale = target_size / area_weights.sum(1).sqrt()
     return Centering(
@@ -130,12 +137,26 @@ def warp_images(
     Use ``mode="nearest"`` for masks.
     """
     batch, _, height, width = images.shape
-    out_height, out_width = size or (height, width)
-    centres = _pixel_centres(out_height, out_width, images.device).expand(batch, -1, -1)
-    source = homography_apply(torch.linalg.inv(homography).to(images.device), centres)
-    extent = torch.tensor([width, height], device=images.device, dtype=source.dtype)
-    grid = (2 * source / extent - 1).reshape(batch, out_height, out_width, 2)
+    grid = homography_to_grid(homography.to(images.device), (height, width), size)
     return F.grid_sample(images, grid.to(images.dtype), mode=mode, align_corners=False)
+
+
+def homography_to_grid(
+    homography: Tensor, in_size: tuple[int, int], out_size: tuple[int, int] | None = None
+) -> Tensor:
+    """``F.grid_sample``'s grid ``(B, h, w, 2)`` (``align_corners=False``) that warps images of
+    ``in_size = (H, W)`` by pixel homographies ``(B, 3, 3)`` (source to output) into
+    ``out_size = (h, w)`` (default ``in_size``): each output pixel centre's source position
+    ``H^-1 [u, v, 1]``, normalised to ``[-1, 1]`` over the source image."""
+    (height, width), (out_height, out_width) = in_size, out_size or in_size
+    inverse = torch.linalg.inv(homography)[:, :, :, None, None]  # (B, 3, 3, 1, 1)
+    device = homography.device
+    u = torch.arange(out_width, device=device, dtype=inverse.dtype) + 0.5
+    v = (torch.arange(out_height, device=device, dtype=inverse.dtype) + 0.5)[:, None]
+    x, y, w = (
+        inverse[:, row, 0] * u + (inverse[:, row, 1] * v + inverse[:, row, 2]) for row in range(3)
+    )
+    return torch.stack([2 * x / (w * width) - 1, 2 * y / (w * height) - 1], -1)
 
 
 def centred_camera_pose(transform_world_cam: Tensor, rotation: Tensor) -> Tensor:

@@ -8,13 +8,13 @@ Every controller sees the scene's one wrist camera; a learned one prepares the v
 training renders were prepared (``PoseEstimator``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..estimator import PoseEstimator
+from ..estimator import PoseEstimator, match_light
 from ..models import AbsolutePoseModule, EquivariantModule, RPRModule
 from ..recipe import PairConfig, RenderConfig, View
 from ..runs import load_run
@@ -118,7 +118,8 @@ class LearnedController(Controller):
 
     With centering, ``p`` is the rotation between the two virtual cameras; the object's centre
     is placed on the current virtual camera's axis at the object's measured depth
-    (``centred_pose_to_transform``).
+    (``centred_pose_to_transform``). With ``match_light`` each current image is first brought
+    to the target image's light (``estimator.match_light``).
     """
 
     def __init__(
@@ -129,8 +130,9 @@ class LearnedController(Controller):
         name: str,
         K: np.ndarray | None = None,
         objects: list[str] | None = None,
+        match_light: bool = True,
     ) -> None:
-        self.estimator = PoseEstimator(model, render, pair)
+        self.estimator = PoseEstimator(model, render, pair, match_light=match_light)
         self.objects = objects or []  # what the model was trained on (empty: not known)
         self.model, self.render, self.pair = self.estimator.model, render, pair
         self.name = name
@@ -158,13 +160,20 @@ class LearnedController(Controller):
             )
 
     def command(self, current: View, target: View) -> Command | None:
-        if not current.mask.any() or not target.mask.any():
+        distance = object_distance(current)  # None: no valid depth on the object (holes)
+        if distance is None or not target.mask.any():
             return None
+        if self.estimator.match_light:
+            rgb = match_light(
+                current.rgb[None], current.mask[None], target.rgb[None], target.mask[None]
+            )
+            current = replace(current, rgb=rgb[0])
         src = self._prepare(current, view_intrinsics(self.K, current, target))
         tar = self.prepared_target(target)
         pose = self.estimator.pose_between(src, tar)
-        distance = torch.tensor([object_distance(current)], dtype=torch.float64)
-        T_cur_tar = self.estimator.transform_between(pose, src, tar, distance)[0]
+        T_cur_tar = self.estimator.transform_between(
+            pose, src, tar, torch.tensor([distance], dtype=torch.float64)
+        )[0]
         T_world_cam = torch.from_numpy(current.T_world_cam).double()
         return Command((T_world_cam @ T_cur_tar).float().numpy(), "coarse")
 
@@ -316,11 +325,13 @@ def make_controller(
     fine: str = DEFAULT_FINE,
     handover_deg: float = HANDOVER_DEG,
     handover_m: float = HANDOVER_M,
+    match_light: bool = True,
 ) -> Controller:
     """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
     camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
     (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
-    model followed by the ``fine`` stage."""
+    model followed by the ``fine`` stage. ``match_light``: the learned stage's (see
+    ``LearnedController``)."""
     check_controller(kind, fine, handover_deg, handover_m)
     if kind == "oracle":
         return OracleController()
@@ -337,7 +348,7 @@ def make_controller(
         raise ValueError(
             f"{checkpoint} holds a {found}; controller {kind} needs {expected.__name__}"
         )
-    controller = LearnedController(model, render, pair, learned, K, run.objects)
+    controller = LearnedController(model, render, pair, learned, K, run.objects, match_light)
     if kind == learned:
         return controller
     return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)
