@@ -129,8 +129,6 @@ def _rigid(T: Array) -> Tensor:
 
 
 MAX_LIGHT_GAIN = 4.0  # the most a channel is brightened or darkened by match_light
-
-
 SURROUNDINGS = 0.5  # the ring match_light reads, in units of the object's sqrt(area) in px
 
 

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -214,6 +215,9 @@ def test_wrong_checkpoint_kind_is_refused(tmp_path):
         command.T_world_cam[:3, :3] @ command.T_world_cam[:3, :3].T, np.eye(3), atol=1e-4
     )
     assert np.linalg.norm(command.T_world_cam[:3, 3] - start[:3, 3]) < 0.5
+    # an object seen without valid depth (holes over its pixels) cannot be placed: no move
+    holes = dataclasses.replace(view, depth=np.where(view.mask, 0.0, view.depth))
+    assert controller.command(holes, view) is None
     # the batch goes to the model's device
     controller.model.to("meta")
     assert controller._prepare(view, controller.K)["image"].device.type == "meta"

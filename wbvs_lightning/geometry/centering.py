@@ -110,9 +110,9 @@ def masks_to_centering(
             break
         x = (H[:, 0, 0, None] * u + H[:, 0, 1, None] * v + H[:, 0, 2, None]) / w
         y = (H[:, 1, 0, None] * u + H[:, 1, 1, None] * v + H[:, 1, 2, None]) / w
-        total = area_weights.sum(1)
-        warped_centroid = torch.stack([(area_weights * x).sum(1), (area_weights * y).sum(1)], -1)
-        correction = rays_to_centering_rotation(_unit_rays(K_inv, warped_centroid / total[:, None]))
+        moments = torch.stack([(area_weights * x).sum(1), (area_weights * y).sum(1)], -1)
+        warped_centroid = moments / area_weights.sum(1, keepdim=True)
+        correction = rays_to_centering_rotation(_unit_rays(K_inv, warped_centroid))
         rotation = correction @ rotation
     scale = target_size / area_weights.sum(1).sqrt()
     return Centering(
@@ -136,7 +136,7 @@ def warp_images(
     Each output pixel samples the source at ``H^-1`` of its centre; outside the source is 0.
     Use ``mode="nearest"`` for masks.
     """
-    batch, _, height, width = images.shape
+    height, width = images.shape[-2:]
     grid = homography_to_grid(homography.to(images.device), (height, width), size)
     return F.grid_sample(images, grid.to(images.dtype), mode=mode, align_corners=False)
 
