@@ -132,7 +132,7 @@ MAX_LIGHT_GAIN = 4.0  # the most a channel is brightened or darkened by match_li
 SURROUNDINGS = 0.5  # the ring match_light reads, in units of the object's sqrt(area) in px
 
 
-def _light_medians(images: np.ndarray, masks: np.ndarray) -> np.ndarray:
+def light_medians(images: np.ndarray, masks: np.ndarray) -> np.ndarray:
     """``(B, 2, 3)`` per-channel medians of uint8 ``images`` ``(B, H, W, 3)`` over each object
     mask ``(B, H, W)`` (``[:, 0]``) and over the ring around it, ``SURROUNDINGS`` times the
     object's size wide (``[:, 1]``), sampled on a grid of about 128 px a side; NaN where a
@@ -165,10 +165,18 @@ def match_light(
     shows on both; another face of the object, or another surface behind it, shows on one only
     and is the view's, not the light's. Gains are clipped to ``1 / MAX_LIGHT_GAIN ..
     MAX_LIGHT_GAIN``; a region empty or black in a channel gives that channel no gain."""
+    return match_light_medians(images, masks, light_medians(reference, reference_masks))
+
+
+def match_light_medians(
+    images: np.ndarray, masks: np.ndarray, reference_medians: np.ndarray
+) -> np.ndarray:
+    """``match_light`` against the reference's ``light_medians`` ``(B, 2, 3)`` (or one for
+    all), for a reference that stays the same over many images."""
     import cv2
 
-    medians = _light_medians(images, masks)
-    ratios = _light_medians(reference, reference_masks) / np.maximum(medians, 1)
+    medians = light_medians(images, masks)
+    ratios = reference_medians / np.maximum(medians, 1)
     logs = np.log(np.clip(np.nan_to_num(ratios, nan=1.0), 1 / MAX_LIGHT_GAIN, MAX_LIGHT_GAIN))
     logs = np.where(medians < 1, 0.0, logs)
     agreed = np.where(logs[:, 0] * logs[:, 1] > 0, 1.0, 0.0) * np.sign(logs[:, 0])

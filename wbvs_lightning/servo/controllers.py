@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..estimator import PoseEstimator, match_light
+from ..estimator import PoseEstimator, light_medians, match_light_medians
 from ..models import AbsolutePoseModule, EquivariantModule, RPRModule
 from ..recipe import PairConfig, RenderConfig, View
 from ..runs import load_run
@@ -138,6 +138,7 @@ class LearnedController(Controller):
         self.name = name
         self.K = K
         self.prepared_target = TargetCache(self._target)
+        self.target_light = TargetCache(lambda view: light_medians(view.rgb[None], view.mask[None]))
 
     def set_intrinsics(self, K: np.ndarray) -> None:
         if self.K is None or not np.array_equal(self.K, K):
@@ -164,8 +165,8 @@ class LearnedController(Controller):
         if distance is None or not target.mask.any():
             return None
         if self.estimator.match_light:
-            rgb = match_light(
-                current.rgb[None], current.mask[None], target.rgb[None], target.mask[None]
+            rgb = match_light_medians(
+                current.rgb[None], current.mask[None], self.target_light(target)
             )
             current = replace(current, rgb=rgb[0])
         src = self._prepare(current, view_intrinsics(self.K, current, target))
