@@ -446,6 +446,14 @@ CASES = {
         servo_masks("--controller", "features", "--segmenter", "{segmenter}"),
         "not on ['002_master_chef_can', '005_tomato_soup_can'",
     ),
+    "servo with no rolled copies": (
+        ["servo", "--controller", "ours", "--ckpt", "{pose}", "--rolls", "0"],
+        "rolls=0 must be 1, or more for a model trained on centred views",
+    ),
+    "bench-estimate with no rolled copies": (
+        ["bench-estimate", "--ckpt", "{pose}", "--rolls", "[0]"],
+        "--rolls=(0,) must list numbers of copies, each at least 1",
+    ),
     "servo with an unknown mask source": (
         ["servo", "--controller", "features", "--masks", "drawn"],
         "masks='drawn' must be one of simulator, predicted, predicted-current",

@@ -10,6 +10,7 @@ import torch
 import wbvs_lightning
 from tests.test_cli import ROOT, fit
 from wbvs_lightning.estimator import MAX_LIGHT_GAIN, PoseEstimator, match_light
+from wbvs_lightning.geometry import rotation_translation_to_transform, transform_to_pose7
 from wbvs_lightning.servo.controllers import LearnedController
 from wbvs_lightning.servo.fine import object_distance
 from wbvs_lightning.sim.assets import load_objects
@@ -106,6 +107,29 @@ def test_bad_inputs_say_what_is_wrong(estimator, views):
         estimator.prepare(view.rgb, view.mask[:10])
     with pytest.raises(ValueError, match="object is not seen"):
         estimator.prepare(view.rgb, np.zeros_like(view.mask))
+    with pytest.raises(ValueError, match="rolls=0 must be 1, or more"):
+        PoseEstimator(estimator.model, estimator.render, estimator.pair, rolls=0)
+
+
+def test_every_rolled_copy_is_turned_back_into_the_unrolled_camera(checkpoint, views):
+    """With a model that knew the virtual cameras' rotation exactly, every rolled copy, and so
+    their mean, gives the true rotation between the real cameras, item by item of a batch."""
+    rolled = wbvs_lightning.load(checkpoint, rolls=8)
+    assert rolled.pair.centering and wbvs_lightning.load(checkpoint).rolls == 1
+    a, mask_a = np.stack([views[0].rgb, views[2].rgb]), np.stack([views[0].mask, views[2].mask])
+    b, mask_b = np.stack([views[1].rgb, views[0].rgb]), np.stack([views[1].mask, views[0].mask])
+
+    pairs = [(views[0], views[1]), (views[2], views[0])]
+    true = np.stack([np.linalg.inv(src.T_world_cam) @ tar.T_world_cam for src, tar in pairs])
+
+    def exact(src, tar):  # R_vsrc_vtar = R_src_virtual R_src_tar R_tar_virtual^T, row by row
+        R_src_tar = torch.from_numpy(true[:, :3, :3]).float().repeat_interleave(8, 0)
+        between = src["centering"] @ R_src_tar @ tar["centering"].mT
+        return transform_to_pose7(rotation_translation_to_transform(between, torch.zeros(3)))
+
+    rolled.pose_between = lambda src, tar: exact(src, tar).double()
+    answer = rolled.relative_pose(a, mask_a, b, mask_b, distance_a=[0.4, 0.6])
+    np.testing.assert_allclose(answer[:, :3, :3], true[:, :3, :3], atol=1e-4)
 
 
 @pytest.fixture(scope="module")

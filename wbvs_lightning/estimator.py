@@ -14,8 +14,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .data.pairs import prepare_views
-from .geometry import centred_pose_to_transform, intrinsics_from_fov, pose7_to_transform
+from .data.pairs import check_rolls, prepare_views
+from .geometry import (
+    centred_pose_to_transform,
+    intrinsics_from_fov,
+    pose7_to_transform,
+    transforms_to_mean,
+)
 from .masks import MaskPredictor
 from .models import RelativePoseModule
 from .recipe import PairConfig, RenderConfig
@@ -220,7 +225,10 @@ class PoseEstimator:
     the training image size, as in training; the answer is turned back into the cameras of the
     images passed. With a ``segmenter``, a mask left out (``None``) is the segmenter's mask of
     ``object_id`` in that image. With ``match_light``, the first image of a pair is first
-    brought to the second's light (``match_light``: one gain a colour channel).
+    brought to the second's light (``match_light``: one gain a colour channel). With ``rolls``
+    > 1 (a centred model), the first image's estimate is the mean over that many copies of its
+    centred view rolled about the virtual camera's axis (``transform_over_rolls``): the model
+    was trained on every roll, so each copy is a fresh draw of its error.
     """
 
     def __init__(
@@ -230,12 +238,15 @@ class PoseEstimator:
         pair: PairConfig,
         segmenter: MaskPredictor | None = None,
         match_light: bool = True,
+        rolls: int = 1,
     ) -> None:
+        check_rolls(rolls, pair)
         self.model = model.eval()
         self.render = render
         self.pair = pair
         self.segmenter = segmenter
         self.match_light = match_light
+        self.rolls = rolls
 
     def mask(self, image: Array, object_id: str | None) -> np.ndarray:
         """The segmenter's bool mask ``(H, W)`` / ``(B, H, W)`` of ``object_id`` in RGB
@@ -264,11 +275,14 @@ class PoseEstimator:
             self.segmenter.module.to(device)
         return self
 
-    def prepare(self, images: Array, masks: Array, K: Array | None = None) -> dict[str, Tensor]:
+    def prepare(
+        self, images: Array, masks: Array, K: Array | None = None, rolls: int = 1
+    ) -> dict[str, Tensor]:
         """The model's input of a batch of views (``prepare_views``): ``K`` ``(3, 3)`` or
         ``(B, 3, 3)`` of the images; ``None``: the training camera's (vertical) field of view at
         the images' size. Images of a longer focal length (in pixels) than the training renders
-        are first area-averaged to it, as a render at that resolution would be."""
+        are first area-averaged to it, as a render at that resolution would be. ``rolls``: each
+        view that many times, rolled (``prepare_views``)."""
         rgb = _batched_images(images)
         mask = _batched_masks(masks, rgb)
         if K is None:
@@ -289,6 +303,7 @@ class PoseEstimator:
                 self.render,
                 self.pair,
                 torch.stack([view[2] for view in group]),
+                rolls,
             )
             for group in groups
         ]
@@ -337,6 +352,19 @@ class PoseEstimator:
             distance_src.double(),
         )
 
+    def transform_over_rolls(
+        self, src: dict[str, Tensor], tar: dict[str, Tensor], distance_src: Tensor
+    ) -> Tensor:
+        """``T_src_tar`` ``(B, 4, 4)`` float64 of the real cameras, ``src`` prepared with
+        ``rolls`` copies a view and ``tar`` with one: each copy's estimate turned back into the
+        unrolled camera (``transform_between``), then their mean (``transforms_to_mean``)."""
+        if self.rolls == 1:
+            return self.transform_between(self.pose_between(src, tar), src, tar, distance_src)
+        tar = {key: value.repeat_interleave(self.rolls, 0) for key, value in tar.items()}
+        distance = distance_src.repeat_interleave(self.rolls)
+        transforms = self.transform_between(self.pose_between(src, tar), src, tar, distance)
+        return transforms_to_mean(transforms.unflatten(0, (-1, self.rolls)))
+
     def relative_pose(
         self,
         image_a: Array,
@@ -376,10 +404,9 @@ class PoseEstimator:
                 f"the images are {width_a}x{height_a} and {width_b}x{height_b} px, so one K "
                 "cannot be both cameras': pass K_b, the intrinsics of image b"
             )
-        src = self.prepare(rgb_a, mask_a, K)
+        src = self.prepare(rgb_a, mask_a, K, self.rolls)
         tar = self.prepare(rgb_b, mask_b, K if K_b is None else K_b)
-        pose = self.pose_between(src, tar)
-        return self.transform_between(pose, src, tar, _distances(distance_a, len(pose)))
+        return self.transform_over_rolls(src, tar, _distances(distance_a, len(rgb_a)))
 
     def next_camera_pose(
         self,
@@ -411,15 +438,19 @@ def _like(transform: Tensor, images: Array) -> Array:
 
 
 def load(
-    checkpoint: str | Path, segmenter: str | Path | None = None, match_light: bool = True
+    checkpoint: str | Path,
+    segmenter: str | Path | None = None,
+    match_light: bool = True,
+    rolls: int = 1,
 ) -> PoseEstimator:
     """The model of a ``fit`` checkpoint as a ``PoseEstimator`` (on the CPU; ``.to("cuda")``);
     ``segmenter``: a checkpoint of ``fit -c sweeps/segment.yaml`` trained on (at least) the
     model's objects, which then finds the masks left out; ``match_light``: bring each first
-    image to its pair's second image's light (``match_light``)."""
+    image to its pair's second image's light (``match_light``); ``rolls``: the mean over that
+    many rolled copies of the first image (``PoseEstimator``; a centred model only)."""
     run = load_run(checkpoint)
     masks = None
     if segmenter is not None:
         masks = MaskPredictor.load(segmenter)
         masks.check_objects(run.objects, f"the objects of the pose model {checkpoint}")
-    return PoseEstimator(run.model, run.render, run.pair, masks, match_light)
+    return PoseEstimator(run.model, run.render, run.pair, masks, match_light, rolls)

@@ -10,6 +10,7 @@ from wbvs_lightning.geometry import (
     geodesic_angle,
     pose7_to_transform,
     quaternion_to_matrix,
+    rotation_about_z,
     rotation_angle,
 )
 
@@ -108,3 +109,28 @@ def test_bad_pair_values():
         PairConfig(object_size=2.0)
     with pytest.raises(ValueError, match="min_angle_deg"):
         PairConfig(min_angle_deg=90, max_angle_deg=30)
+
+
+def test_rolled_copies_turn_the_centred_view_about_its_axis(renderer):
+    from wbvs_lightning.data.pairs import prepare_views
+
+    view = renderer.sample_view(0, np.random.default_rng(3))
+    config = PairConfig(centering=True, object_size=0.45)
+    args = (view.rgb[None], view.mask[None], view.T_world_cam[None], renderer.config, config)
+    single, rolled = prepare_views(*args), prepare_views(*args, rolls=4)
+    assert rolled["image"].shape[0] == 4 and rolled["centering"].shape == (4, 3, 3)
+    torch.testing.assert_close(rolled["image"][:1], single["image"], atol=1e-6, rtol=0)
+    for k in range(1, 4):
+        # a quarter turn of the virtual camera is a quarter turn of the centred image
+        turned = torch.rot90(single["image"][0], -k, dims=(1, 2))
+        assert (rolled["image"][k] - turned).abs().mean() < 2e-3
+        assert (rolled["mask"][k] != torch.rot90(single["mask"][0], -k)).float().mean() < 0.01
+        axis_k, axis_0 = rolled["T_world_view"][k, :3, 2], single["T_world_view"][0, :3, 2]
+        torch.testing.assert_close(axis_k, axis_0, atol=1e-5, rtol=0)  # still on the object
+        between = single["T_world_view"][0, :3, :3].T @ rolled["T_world_view"][k, :3, :3]
+        turn = rotation_about_z(torch.tensor(-k * math.pi / 2))
+        torch.testing.assert_close(between, turn, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="rolls"):
+        prepare_views(*args[:4], PairConfig(centering=False), rolls=2)
+    with pytest.raises(ValueError, match="rolls"):
+        prepare_views(*args, rolls=0)

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from wbvs_lightning.geometry import (
@@ -122,3 +123,29 @@ def test_kabsch_recovers_a_known_transform():
     mirrored = points_b * torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)
     R = points_to_rigid_transform(mirrored, points_b)[:, :3, :3]
     assert torch.allclose(torch.linalg.det(R), torch.ones(20, dtype=torch.float64), atol=1e-9)
+
+
+def test_the_mean_of_transforms_is_their_common_rotation_and_mean_translation():
+    from wbvs_lightning.geometry import rotation_about_z, transforms_to_mean
+
+    T = random_transforms(5, 8).double()
+    copies = T[:, None].expand(5, 3, 4, 4)
+    torch.testing.assert_close(transforms_to_mean(copies), T, atol=1e-6, rtol=0)
+    # turns of +-a about one axis average to none; the translations to their mean
+    turns = rotation_about_z(torch.tensor([0.4, -0.4], dtype=torch.float64))
+    spread = T[:, None].repeat(1, 2, 1, 1)
+    spread[..., :3, :3] = T[:, None, :3, :3] @ turns
+    spread[:, 0, :3, 3] += 0.1
+    spread[:, 1, :3, 3] -= 0.3
+    mean = transforms_to_mean(spread)
+    torch.testing.assert_close(mean[:, :3, :3], T[:, :3, :3], atol=1e-6, rtol=0)
+    torch.testing.assert_close(mean[:, :3, 3], T[:, :3, 3] - 0.1, atol=1e-6, rtol=0)
+    # a common rotation in front of every transform comes out in front of their mean
+    G = random_transforms(1, 9).double()[0, :3, :3]
+    noisy = random_transforms(7, 10).double()
+    turned = noisy.clone()
+    turned[:, :3, :3] = G @ noisy[:, :3, :3]
+    R = transforms_to_mean(noisy)[:3, :3]
+    torch.testing.assert_close(transforms_to_mean(turned)[:3, :3], G @ R, atol=1e-6, rtol=0)
+    torch.testing.assert_close(R @ R.T, torch.eye(3, dtype=torch.float64), atol=1e-6, rtol=0)
+    assert float(torch.linalg.det(R)) == pytest.approx(1.0, abs=1e-6)

@@ -13,6 +13,7 @@ from ..geometry import (
     homography_to_grid,
     masks_to_centering,
     poses_to_relative,
+    rotation_about_z,
     rotation_angle,
     transform_to_pose7,
 )
@@ -28,6 +29,12 @@ def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np
     return np.arccos(np.clip(cosine, -1.0, 1.0))
 
 
+def check_rolls(rolls: int, config: PairConfig) -> None:
+    """``ValueError`` unless ``rolls`` is 1, or more for centred views."""
+    if rolls < 1 or (rolls > 1 and not config.centering):
+        raise ValueError(f"rolls={rolls} must be 1, or more for a model trained on centred views")
+
+
 def prepare_views(
     rgb: np.ndarray,
     mask: np.ndarray,
@@ -35,6 +42,7 @@ def prepare_views(
     render: RenderConfig,
     config: PairConfig,
     K: np.ndarray | Tensor | None = None,
+    rolls: int = 1,
 ) -> dict[str, Tensor]:
     """The per-view half of a pair, batched over ``N`` views: ``rgb`` uint8 ``(N, H, W, 3)``,
     ``mask`` bool ``(N, H, W)``, ``T_world_cam`` ``(N, 4, 4)``, taken by a camera of OpenCV
@@ -47,7 +55,13 @@ def prepare_views(
     rotation ``R_virtual_camera``, found from the mask alone). The views are first warped into
     the training camera (``render_K`` at ``render_size``; with centering, by the same warp),
     which is exact for a pinhole camera, then area-averaged down to ``image_size``.
+
+    ``rolls`` > 1 (centering only): each view comes out ``rolls`` times, view by view, its
+    virtual camera turned about its optical axis by ``2 pi k / rolls`` (``k = 0..rolls-1``,
+    ``R_virtual_camera`` premultiplied by ``rotation_about_z``): the same centred view rolled in
+    the image, for an estimate averaged over the rolls (``PoseEstimator``).
     """
+    check_rolls(rolls, config)
     images = torch.from_numpy(np.array(rgb)).permute(0, 3, 1, 2).float() / 255
     masks = torch.from_numpy(np.array(mask))
     T_world_cam = torch.from_numpy(np.array(T_world_cam)).float()
@@ -64,6 +78,14 @@ def prepare_views(
             target = target * K_in[..., 0, 0].expand(count) / K_out[0, 0]
         centering = masks_to_centering(masks, K_in, target)
         scale, rotation = centering.scale, centering.rotation
+        if rolls > 1:
+            angles = torch.arange(rolls) * (2 * math.pi / rolls)
+            rotation = (rotation_about_z(angles) @ rotation[:, None]).flatten(0, 1)
+            K_in = K_in.expand(count, 3, 3).repeat_interleave(rolls, 0)
+            scale, images, masks, T_world_cam = (
+                value.repeat_interleave(rolls, 0) for value in (scale, images, masks, T_world_cam)
+            )
+            count *= rolls
         homography = centering_to_homography(K_in.expand(count, 3, 3), rotation, scale, K_out)
         T_world_view = centred_camera_pose(T_world_cam, rotation)
     else:

@@ -112,6 +112,7 @@ def run_benchmark(
     masks: str = "simulator",
     segmenter: str | Path | None = None,
     match_light: bool = True,
+    rolls: int = 1,
 ) -> dict:
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
@@ -119,7 +120,8 @@ def run_benchmark(
     simulator's, or the ``segmenter``'s (``predicted``: the target image's too;
     ``predicted-current``: the target keeps its given mask). Everything is checked before the
     first episode runs; the folder is locked while the run writes into it (a second run into it
-    stops, naming the first's process)."""
+    stops, naming the first's process). ``match_light`` and ``rolls``: the learned stage's
+    (``make_controller``)."""
     check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
     predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
     check_writable(Path(out), "--out")
@@ -132,7 +134,7 @@ def run_benchmark(
     scene_config = scene_config.with_image_size(wrist_image_size)
     K = scene_config.K.numpy()
     controller = make_controller(
-        controller_kind, checkpoint, K, fine, handover_deg, handover_m, match_light
+        controller_kind, checkpoint, K, fine, handover_deg, handover_m, match_light, rolls
     )
     learned = controller.coarse if isinstance(controller, HybridController) else controller
     if isinstance(learned, LearnedController):
@@ -158,6 +160,8 @@ def run_benchmark(
     }
     if isinstance(learned, LearnedController):  # (folders from before the option: no such key)
         identity["match_light"] = match_light
+        if rolls != 1:  # (the default's folders, from before the option too, record none)
+            identity["rolls"] = rolls
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
         identity |= {
             "masks": predicted.source,

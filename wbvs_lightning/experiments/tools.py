@@ -30,6 +30,7 @@ from ..sim.clutter import ClutterConfig
 from ..sim.robot import PandaKinematics, RobotSceneConfig
 from ..sim.world import DEFAULT_RANGES
 from . import bench_data as data_benchmark
+from . import bench_estimate as estimate_benchmark
 from . import bench_segment as segment_benchmark
 from .bench_train import compare_variants, measure_training_throughput
 from .lightning import lightning_cli
@@ -195,6 +196,35 @@ def bench_segment(
         print(f"wrote {out}")
 
 
+def bench_estimate(
+    *,
+    ckpt: str,
+    episodes: tuple[str, ...] = ("ycb6.json",),
+    rolls: tuple[int, ...] = (1, 8),
+    asset_root: str | None = None,
+    out: Path | None = None,
+) -> None:
+    """Print the learned stage's one-shot estimate error (its first coarse step in every
+    episode) per object, for each number of rolled copies.
+
+    Args:
+        ckpt: checkpoint of an ours fit run.
+        episodes: episodes JSONs (or packaged names).
+        rolls: the rolled copies of the current view to average over (1: one estimate).
+        asset_root: folder of the YCB meshes.
+        out: also write every episode's errors there as CSV.
+    """
+    if not rolls or min(rolls) < 1:
+        raise ValueError(f"--rolls={rolls} must list numbers of copies, each at least 1")
+    errors = estimate_benchmark.first_step_errors(ckpt, list(episodes), list(rolls), asset_root)
+    formats = {"median deg": "{:.1f}", "< 10 deg": "{:.2f}", "< 20 deg": "{:.2f}"}
+    print(markdown_table(estimate_benchmark.summary(errors), formats, index=False))
+    if out is not None:
+        check_writable(out.parent, "--out")
+        errors.to_csv(out, index=False)
+        print(f"wrote {out}")
+
+
 def report_training(
     names: list[str], runs_dir: Path = Path("runs"), out: Path = Path("results/training")
 ) -> None:
@@ -226,6 +256,7 @@ def servo(
     masks: str = "simulator",
     segmenter: str | None = None,
     match_light: bool = True,
+    rolls: int = 1,
 ) -> None:
     """Closed-loop servo benchmark of a controller over an episodes file.
 
@@ -248,6 +279,9 @@ def servo(
         segmenter: checkpoint of fit -c sweeps/segment.yaml, for predicted masks.
         match_light: the learned stage first brings each current image to the target image's
             light (one gain a colour channel, as the object and the scene around it agree).
+        rolls: the learned stage's estimate is the mean over this many copies of the current
+            view rolled about the centred camera's axis (1: one estimate, as the paper; a
+            centred model only).
     """
     out = out or default_out(controller, episodes, ckpt, masks)
     run_benchmark(
@@ -265,6 +299,7 @@ def servo(
         masks=masks,
         segmenter=segmenter,
         match_light=match_light,
+        rolls=rolls,
     )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")
@@ -461,6 +496,7 @@ TOOLS = {
     "bench-bank": bench_bank,
     "bench-train": bench_train,
     "bench-segment": bench_segment,
+    "bench-estimate": bench_estimate,
     "report-training": report_training,
     "servo": servo,
     "make-episodes": make_episodes,

@@ -31,6 +31,7 @@ from .poses import (
     transform_points,
     transform_to_pose7,
     transform_to_twist,
+    transforms_to_mean,
     twist_to_transform,
 )
 from .rotations import (
@@ -95,6 +96,7 @@ __all__ = [
     "transform_points",
     "transform_to_pose7",
     "transform_to_twist",
+    "transforms_to_mean",
     "twist_to_transform",
     "warp_images",
 ]

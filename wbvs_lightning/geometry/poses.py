@@ -136,3 +136,14 @@ def points_to_rigid_transform(points_a: Tensor, points_b: Tensor) -> Tensor:
     rotation = vh.transpose(-1, -2) @ torch.diag_embed(fix) @ u.transpose(-1, -2)
     translation = mean_a[..., 0, :] - (rotation @ mean_b[..., 0, :, None])[..., 0]
     return rotation_translation_to_transform(rotation, translation)
+
+
+def transforms_to_mean(transforms: Tensor) -> Tensor:
+    """The mean ``(..., 4, 4)`` of ``(..., N, 4, 4)`` rigid transforms: the rotation nearest the
+    sum of the rotations (chordal L2 mean: SVD, determinant fixed to +1) and the mean
+    translation."""
+    u, _, vh = torch.linalg.svd(transforms[..., :3, :3].sum(-3))
+    fix = torch.ones_like(u[..., 0])
+    fix[..., 2] = torch.sign(torch.linalg.det(u @ vh))
+    rotation = u @ torch.diag_embed(fix) @ vh
+    return rotation_translation_to_transform(rotation, transforms[..., :3, 3].mean(-2))

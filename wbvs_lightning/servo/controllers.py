@@ -119,7 +119,8 @@ class LearnedController(Controller):
     With centering, ``p`` is the rotation between the two virtual cameras; the object's centre
     is placed on the current virtual camera's axis at the object's measured depth
     (``centred_pose_to_transform``). With ``match_light`` each current image is first brought
-    to the target image's light (``estimator.match_light``).
+    to the target image's light (``estimator.match_light``); with ``rolls`` > 1 its estimate is
+    the mean over that many rolled copies of its centred view (``PoseEstimator``).
     """
 
     def __init__(
@@ -131,8 +132,9 @@ class LearnedController(Controller):
         K: np.ndarray | None = None,
         objects: list[str] | None = None,
         match_light: bool = True,
+        rolls: int = 1,
     ) -> None:
-        self.estimator = PoseEstimator(model, render, pair, match_light=match_light)
+        self.estimator = PoseEstimator(model, render, pair, match_light=match_light, rolls=rolls)
         self.objects = objects or []  # what the model was trained on (empty: not known)
         self.model, self.render, self.pair = self.estimator.model, render, pair
         self.name = name
@@ -145,8 +147,8 @@ class LearnedController(Controller):
             self.prepared_target = TargetCache(self._target)  # prepared with the old K
         self.K = np.asarray(K, dtype=np.float64)
 
-    def _prepare(self, view: View, K: np.ndarray | None) -> dict[str, torch.Tensor]:
-        return self.estimator.prepare(view.rgb[None], view.mask[None], K)
+    def _prepare(self, view: View, K: np.ndarray | None, rolls: int = 1) -> dict[str, torch.Tensor]:
+        return self.estimator.prepare(view.rgb[None], view.mask[None], K, rolls)
 
     def _target(self, view: View) -> dict[str, torch.Tensor]:
         return self.estimator.embed(self._prepare(view, self.K))
@@ -169,11 +171,10 @@ class LearnedController(Controller):
                 current.rgb[None], current.mask[None], self.target_light(target)
             )
             current = replace(current, rgb=rgb[0])
-        src = self._prepare(current, view_intrinsics(self.K, current, target))
+        src = self._prepare(current, view_intrinsics(self.K, current, target), self.estimator.rolls)
         tar = self.prepared_target(target)
-        pose = self.estimator.pose_between(src, tar)
-        T_cur_tar = self.estimator.transform_between(
-            pose, src, tar, torch.tensor([distance], dtype=torch.float64)
+        T_cur_tar = self.estimator.transform_over_rolls(
+            src, tar, torch.tensor([distance], dtype=torch.float64)
         )[0]
         T_world_cam = torch.from_numpy(current.T_world_cam).double()
         return Command((T_world_cam @ T_cur_tar).float().numpy(), "coarse")
@@ -327,12 +328,13 @@ def make_controller(
     handover_deg: float = HANDOVER_DEG,
     handover_m: float = HANDOVER_M,
     match_light: bool = True,
+    rolls: int = 1,
 ) -> Controller:
     """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
     camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
     (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
-    model followed by the ``fine`` stage. ``match_light``: the learned stage's (see
-    ``LearnedController``)."""
+    model followed by the ``fine`` stage. ``match_light`` and ``rolls``: the learned stage's
+    (see ``LearnedController``)."""
     check_controller(kind, fine, handover_deg, handover_m)
     if kind == "oracle":
         return OracleController()
@@ -349,7 +351,7 @@ def make_controller(
         raise ValueError(
             f"{checkpoint} holds a {found}; controller {kind} needs {expected.__name__}"
         )
-    controller = LearnedController(model, render, pair, learned, K, run.objects, match_light)
+    controller = LearnedController(model, render, pair, learned, K, run.objects, match_light, rolls)
     if kind == learned:
         return controller
     return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)

@@ -1,0 +1,36 @@
+import math
+
+import pandas as pd
+import pytest
+
+from tests.servo.conftest import SCENE
+from tests.test_cli import fit
+from wbvs_lightning.cli import main
+from wbvs_lightning.experiments.servo_run import save_episodes
+from wbvs_lightning.servo.episodes import generate_episodes
+from wbvs_lightning.sim.robot import PandaKinematics
+
+
+def test_bench_estimate_scores_every_first_step_for_each_number_of_rolls(tmp_path, assets, capsys):
+    checkpoint = fit(tmp_path / "fit") / "checkpoints" / "last.ckpt"
+    episodes = generate_episodes(
+        ["003_cracker_box"], {"003_cracker_box": assets[0].center}, 2, SCENE, PandaKinematics()
+    )
+    path = tmp_path / "two.json"
+    save_episodes(path, episodes, SCENE)
+    out = tmp_path / "errors.csv"
+    arguments = ["bench-estimate", "--ckpt", str(checkpoint), "--episodes", f"[{path}]"]
+    main([*arguments, "--rolls", "[1, 2]", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert "003_cracker_box" in printed and "median deg" in printed and "| all" in printed
+    errors = pd.read_csv(out)
+    assert sorted(zip(errors["episode"], errors["rolls"], strict=True)) == [
+        (0, 1),
+        (0, 2),
+        (1, 1),
+        (1, 2),
+    ]
+    assert errors["rotation_deg"].between(0, 180).all()
+    assert all(math.isfinite(value) for value in errors["translation_m"])
+    with pytest.raises(SystemExit):
+        main([*arguments, "--rolls", "[0]"])
