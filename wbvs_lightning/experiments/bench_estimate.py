@@ -22,10 +22,14 @@ def first_step_errors(
     ``rotation_deg`` and ``translation_m`` of the commanded camera from the target camera
     (``nan`` where the stage cannot act: no depth on the object)."""
     rows = []
+    controllers = {r: make_controller("ours", checkpoint, rolls=r) for r in rolls}
+    look_size = next(iter(controllers.values())).look_size()  # one model: one look size
     for name in files:
         episodes, scene_config = load_episodes(resolve_episodes_path(name), None)
         K = scene_config.K.numpy()
-        controllers = {r: make_controller("ours", checkpoint, K, rolls=r) for r in rolls}
+        for controller in controllers.values():
+            controller.check_camera(scene_config.fov_deg)  # as the servo tool checks it
+            controller.set_intrinsics(K)
         scenes: dict[str, PandaScene] = {}
         for episode in episodes:
             if episode.object_id not in scenes:
@@ -34,9 +38,8 @@ def first_step_errors(
             scene = scenes[episode.object_id]
             scene.stage(episode.perturbation)
             target = scene.render(np.asarray(episode.q_target))
+            current = scene.render(np.asarray(episode.q_start), 0, look_size)
             for r, controller in controllers.items():
-                current = scene.render(np.asarray(episode.q_start), 0, controller.look_size())
-                controller.set_intrinsics(K)
                 command = controller.command(current, target)
                 rotation, translation = (math.nan, math.nan)
                 if command is not None:
