@@ -53,6 +53,30 @@ def test_next_camera_pose_is_the_servo_controllers_command(estimator, views):
         np.testing.assert_allclose(api, command.T_world_cam, atol=1e-4)
 
 
+def test_a_mostly_hidden_object_gets_no_command(estimator, views):
+    """A view that shows under a fifth of the object's apparent size in the target (the rest
+    behind something in front) is not acted on; a half-hidden one still is. The target is the
+    same view unhidden, so the share left is the share of its pixels."""
+    controller = LearnedController(estimator.model, estimator.render, estimator.pair, "ours")
+    controller.set_intrinsics(estimator.render.render_K.numpy())
+    target = views[0]
+    rows = np.flatnonzero(views[0].mask.any(1))
+
+    def hidden_below(share: float):
+        mask = views[0].mask.copy()
+        mask[rows[0] + int(share * len(rows)) :] = False  # the object's rows below, hidden
+        return replace(views[0], mask=mask)
+
+    assert controller.command(views[0], target) is not None
+    assert controller.command(hidden_below(0.6), target) is not None
+    assert controller.command(hidden_below(0.05), target) is None
+    everywhere = LearnedController(
+        estimator.model, estimator.render, estimator.pair, "ours", min_visible=0.0
+    )
+    everywhere.set_intrinsics(estimator.render.render_K.numpy())
+    assert everywhere.command(hidden_below(0.05), target) is not None
+
+
 def test_a_batch_answers_as_its_items_and_torch_in_gives_torch_out(estimator, views):
     a = np.stack([views[0].rgb, views[1].rgb])
     mask_a = np.stack([views[0].mask, views[1].mask])

@@ -15,6 +15,7 @@ from wbvs_lightning.servo.controllers import (
     Controller,
     HybridController,
     OracleController,
+    apparent_size,
     make_controller,
 )
 from wbvs_lightning.servo.episodes import (
@@ -505,6 +506,21 @@ def test_summary_reports_every_metric(tmp_path, episodes):
     assert "initial rotation (deg)" in table and "Time per step (ms)" in table
 
 
+def test_apparent_size_is_the_same_from_twice_as_far_and_counts_only_valid_depth():
+    from wbvs_lightning.recipe import View
+
+    def view(side: int, depth: float) -> View:
+        mask = np.zeros((64, 64), bool)
+        mask[:side, :side] = True
+        return View(np.zeros((64, 64, 3), np.uint8), mask, np.where(mask, depth, 0.0), np.eye(4))
+
+    near, far = view(32, 0.3), view(16, 0.6)  # a quarter of the pixels at twice the distance
+    assert apparent_size(near) == pytest.approx(0.25 * 0.09, rel=1e-6)
+    assert apparent_size(far) == pytest.approx(apparent_size(near), rel=1e-6)
+    holes = dataclasses.replace(near, depth=np.zeros((64, 64), np.float32))
+    assert apparent_size(holes) is None
+
+
 class ScriptedCoarse:
     """A coarse stage whose commanded moves shrink by the scripted rotations (deg) about z."""
 
@@ -604,6 +620,26 @@ def test_an_unreachable_coarse_command_hands_over_to_the_fine_stage():
     assert retry.stage == "fine" and retry.final
     assert hybrid.unreachable(current, target) is None  # a fine command has no fall-back
     assert OracleController().unreachable(current, target) is None
+
+
+def test_a_move_the_loop_undid_hands_over_to_the_fine_stage():
+    """The loop undoes a move that lost the object: the coarse estimate behind it was wrong,
+    so the fine stage acts from the look back where it started, at the camera's resolution."""
+    from wbvs_lightning.sim.scene import View
+
+    blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
+    current, target = (View(*blank, np.eye(4, dtype=np.float32)) for _ in range(2))
+
+    class Sized(ScriptedCoarse):
+        def look_size(self):
+            return 2
+
+    hybrid = HybridController(Sized([40, 40]), ScriptedFine([True]))
+    hybrid.reset()
+    assert hybrid.command(current, target).stage == "coarse" and hybrid.look_size() == 2
+    hybrid.returned()
+    assert hybrid.look_size() is None
+    assert hybrid.command(current, target).stage == "fine"
 
 
 def test_servo_tool_errors_are_one_line_with_exit_status_2(tmp_path, capsys):

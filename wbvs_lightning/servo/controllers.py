@@ -111,10 +111,27 @@ class StageController(Controller):
         return None if pose is None else fine_command(self.stage, pose)
 
 
+MIN_VISIBLE_SHARE = 0.2  # of the target's apparent size: less of the object is mostly hidden
+
+
+def apparent_size(view: View) -> float | None:
+    """The object's share of ``view``'s image times its squared distance (m^2): the same from
+    near or far for one viewpoint, so its ratio between two views is how much of the object
+    one shows against the other; ``None`` without depth on the object."""
+    distance = object_distance(view)
+    return None if distance is None else float(view.mask.mean()) * distance**2
+
+
 class LearnedController(Controller):
     """``ours``, ``rpr`` and ``abs``: a model estimates ``p`` between the current and the target
     image, prepared as its training views were (``PoseEstimator``: warped into the training
     camera, centred when the model was), which is turned into the next camera pose.
+
+    It does not act (``None``) on a current view whose object's apparent size is under
+    ``min_visible`` of the target's (``apparent_size``): one mostly hidden by something in
+    front or out of the view, from which an estimate is a guess. The loop then goes back or
+    holds still. Over the shipped and fresh episode files no start view shows less than 0.4
+    of its target's.
 
     With centering, ``p`` is the rotation between the two virtual cameras; the object's centre
     is placed on the current virtual camera's axis at the object's measured depth
@@ -133,14 +150,17 @@ class LearnedController(Controller):
         objects: list[str] | None = None,
         match_light: bool = True,
         rolls: int = 1,
+        min_visible: float = MIN_VISIBLE_SHARE,
     ) -> None:
         self.estimator = PoseEstimator(model, render, pair, match_light=match_light, rolls=rolls)
+        self.min_visible = min_visible
         self.objects = objects or []  # what the model was trained on (empty: not known)
         self.model, self.render, self.pair = self.estimator.model, render, pair
         self.name = name
         self.K = K
         self.prepared_target = TargetCache(self._target)
         self.target_light = TargetCache(lambda view: light_medians(view.rgb[None], view.mask[None]))
+        self.target_size = TargetCache(apparent_size)
 
     def set_intrinsics(self, K: np.ndarray) -> None:
         if self.K is None or not np.array_equal(self.K, K):
@@ -164,8 +184,11 @@ class LearnedController(Controller):
 
     def command(self, current: View, target: View) -> Command | None:
         distance = object_distance(current)  # None: no valid depth on the object (holes)
-        if distance is None or not target.mask.any():
+        target_size = self.target_size(target)
+        if distance is None or target_size is None:
             return None
+        if apparent_size(current) < self.min_visible * target_size:
+            return None  # mostly hidden
         if self.estimator.match_light:
             rgb = match_light_medians(
                 current.rgb[None], current.mask[None], self.target_light(target)
@@ -197,9 +220,10 @@ class HybridController(Controller):
     times the thresholds). Before then a local stage does not act on a look whose coarse step
     is larger: a hand-over that came from a stall far from the target leaves the coarse stage
     leading. Once located, a far coarse jump is a wrong estimate, and the arm holds still
-    instead (``None``). Until the hand-over it asks for the coarse stage's image size
-    (``look_size``); a hand-over decided on such a reduced look takes that look's coarse move,
-    and the fine stage acts from the next look, at the camera's resolution."""
+    instead (``None``). A coarse move the loop undid (it lost the object: ``returned``) was a
+    wrong estimate, and hands over too. Until the hand-over it asks for the coarse stage's
+    image size (``look_size``); a hand-over decided on such a reduced look takes that look's
+    coarse move, and the fine stage acts from the next look, at the camera's resolution."""
 
     def __init__(
         self,
@@ -256,7 +280,7 @@ class HybridController(Controller):
         return None if self.located else Command(coarse.T_world_cam, "coarse", final=False)
 
     def returned(self) -> None:
-        self.last_move = np.inf  # the move undone does not count as one that stalled
+        self.handed_over = True  # the coarse move that lost the object was a wrong estimate
 
     def look_size(self) -> int | None:
         """The coarse stage's size until the hand-over, then the camera's own for the fine
