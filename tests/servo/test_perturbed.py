@@ -21,7 +21,13 @@ from wbvs_lightning.servo.episodes import (
     load_episodes,
     wanted_baselines,
 )
-from wbvs_lightning.servo.fine import FeatureStage, FineStage, StageChain, back_project
+from wbvs_lightning.servo.fine import (
+    FeatureStage,
+    FineStage,
+    StageChain,
+    back_project,
+    depth_interior,
+)
 from wbvs_lightning.servo.loop import run_episode
 from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
 from wbvs_lightning.sim.world import IntrinsicsError, Perturbation
@@ -223,3 +229,20 @@ def test_back_projection_interpolates_depth_between_pixels_but_not_across_an_edg
     assert valid.all()
     assert points[:2, 2] == pytest.approx(0.4 + 0.001 * pixels[:2, 0], abs=1e-6)  # on the plane
     assert points[2, 2] == pytest.approx(depth[8, 19], abs=1e-6)  # at the step: its own pixel
+
+
+def test_depth_is_trusted_only_inside_the_masks_outline():
+    from wbvs_lightning.recipe import View
+
+    mask = np.zeros((32, 32), bool)
+    mask[8:24, 8:] = True  # an object cut by the image's right border
+    depth = np.where(mask, 0.5, 0.9).astype(np.float32)  # the table behind it at 0.9 m
+    view = View(np.zeros((32, 32, 3), np.uint8), mask, depth, np.eye(4, dtype=np.float32))
+    interior = depth_interior(view)
+    assert interior[9:23, 9:].all() and interior.sum() == 14 * 23  # the border column kept
+    assert not interior[8].any() and not interior[:, 8].any() and not interior[23].any()
+    np.testing.assert_array_equal(depth_interior(view, outline_px=0), mask)
+    K = np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]])
+    points, valid = back_project(view, np.array([[8.5, 15.5], [15.5, 15.5]], np.float32), K)
+    assert valid.tolist() == [False, True]  # the outline's pixel, the inside's
+    assert points[1, 2] == pytest.approx(0.5, abs=1e-6)

@@ -181,23 +181,40 @@ def _keypoints(keys) -> np.ndarray:
 SMOOTH_DEPTH_M = 0.005
 
 
+OUTLINE_PX = 1  # the object's depth is trusted this far inside its mask's outline
+
+
+def depth_interior(view: View, outline_px: int = OUTLINE_PX) -> np.ndarray:
+    """``(H, W)`` bool: the object's pixels with depth, at least ``outline_px`` inside its mask
+    (the image's border is no outline). A mask's outline mixes the object's depth with what
+    lies behind it, and a predicted mask's outline may lie off the object."""
+    import cv2
+
+    on_object = view.mask & (view.depth > 0)
+    if outline_px <= 0:
+        return on_object
+    kernel = np.ones((2 * outline_px + 1, 2 * outline_px + 1), np.uint8)
+    return cv2.erode(on_object.astype(np.uint8), kernel) > 0
+
+
 def back_project(view: View, pixels: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame points ``(N, 3)`` of ``(N, 2)`` pixels from the view's depth, and which of
-    them lie on the object (mask set, depth positive). The depth is interpolated bilinearly
-    between the four nearest pixel centres where they all lie on the object within
-    ``SMOOTH_DEPTH_M`` of each other (a keypoint sits between pixels), else taken at the
-    pixel itself."""
+    them lie on the object (``depth_interior``: inside the mask's outline, with depth). The
+    depth is interpolated bilinearly between the four nearest pixel centres where they all
+    lie on the object within ``SMOOTH_DEPTH_M`` of each other (a keypoint sits between
+    pixels), else taken at the pixel itself."""
     height, width = view.depth.shape
     columns = np.clip(pixels[:, 0].astype(np.int64), 0, width - 1)
     rows = np.clip(pixels[:, 1].astype(np.int64), 0, height - 1)
     depth = view.depth[rows, columns].astype(np.float64)
-    valid = view.mask[rows, columns] & (depth > 0)
+    interior = depth_interior(view)
+    valid = interior[rows, columns]
     x = np.clip(pixels[:, 0] - 0.5, 0, width - 1.001)
     y = np.clip(pixels[:, 1] - 0.5, 0, height - 1.001)
     left, top = x.astype(np.int64), y.astype(np.int64)
     corners = [(top + dy, left + dx) for dy in (0, 1) for dx in (0, 1)]
     near = np.stack([view.depth[r, c] for r, c in corners], 1).astype(np.float64)
-    on_object = np.stack([view.mask[r, c] for r, c in corners], 1).all(1) & (near > 0).all(1)
+    on_object = np.stack([interior[r, c] for r, c in corners], 1).all(1)
     smooth = on_object & (near.max(1) - near.min(1) < SMOOTH_DEPTH_M)
     fx, fy = (x - left)[:, None], (y - top)[:, None]
     weights = np.concatenate([(1 - fy) * (1 - fx), (1 - fy) * fx, fy * (1 - fx), fy * fx], 1)
@@ -226,7 +243,7 @@ def depth_to_normals(
     (steeper is a depth edge, or a surface seen too obliquely to trust)."""
     import cv2
 
-    on_object = view.mask & (view.depth > 0)
+    on_object = depth_interior(view)
     window, outside = (smooth_px, smooth_px), cv2.BORDER_CONSTANT  # beyond the image: no object
     weight = cv2.blur(on_object.astype(np.float64), window, borderType=outside)
     depth = cv2.blur(np.where(on_object, view.depth, 0.0), window, borderType=outside)
@@ -311,7 +328,7 @@ def joint_alignment(
     ``min_surface_points``, the matches' fit alone."""
     surface_points, surface_normals = surface_b
     depth_a = view_a.depth.astype(np.float64)
-    on_object = view_a.mask & (view_a.depth > 0)
+    on_object = depth_interior(view_a)
     height, width = depth_a.shape
     inverse_K = np.linalg.inv(K)
     T = np.asarray(T_a_b, dtype=np.float64).copy()
