@@ -9,7 +9,12 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from .geometry import matrix_to_quaternion, quaternion_canonical, random_rotation
+from .geometry import (
+    matrix_to_nearest_rotation,
+    matrix_to_quaternion,
+    quaternion_canonical,
+    random_rotation,
+)
 from .nets import FeatureTransformer, GroupTransformer
 
 
@@ -40,10 +45,7 @@ def procrustes(points_src: Tensor, points_tar: Tensor, with_translation: bool) -
         if with_translation:
             mean_src, mean_tar = points_src.mean(1, keepdim=True), points_tar.mean(1, keepdim=True)
             points_src, points_tar = points_src - mean_src, points_tar - mean_tar
-        u, _, vh = torch.linalg.svd(points_src.transpose(1, 2) @ points_tar)
-        fix = torch.ones_like(u[:, 0])
-        fix[:, 2] = torch.sign(torch.linalg.det(u @ vh))
-        rotation = u @ torch.diag_embed(fix) @ vh
+        rotation = matrix_to_nearest_rotation(points_src.transpose(1, 2) @ points_tar)
         if with_translation:
             translation = (mean_src - mean_tar @ rotation.transpose(1, 2))[:, 0]
         return torch.cat([translation, matrix_to_quaternion(rotation)], -1)

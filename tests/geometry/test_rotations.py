@@ -9,6 +9,7 @@ from wbvs_lightning.geometry import (
     axis_angle_to_matrix,
     geodesic_angle,
     matrix_to_axis_angle,
+    matrix_to_nearest_rotation,
     matrix_to_quaternion,
     matrix_to_rotation_6d,
     quaternion_angle,
@@ -90,3 +91,18 @@ def test_rotation_6d_round_trip_and_gram_schmidt():
     # scaling either vector, or adding the first to the second, changes nothing
     moved = torch.cat([2 * six[:, :3], six[:, 3:] + 0.5 * six[:, :3]], -1)
     assert torch.allclose(rotation_6d_to_matrix(moved), built, atol=1e-10)
+
+
+def test_nearest_rotation_of_a_scaled_or_noisy_rotation_is_that_rotation_and_proper():
+    R = random_rotation(200, torch.Generator().manual_seed(7)).double()  # orthonormal to ~1e-6
+    scales = torch.linspace(0.1, 5.0, 200, dtype=torch.float64)[:, None, None]
+    assert torch.allclose(matrix_to_nearest_rotation(scales * R), R, atol=1e-5)
+    noise = 1e-3 * torch.randn(200, 3, 3, generator=torch.Generator().manual_seed(8))
+    near = matrix_to_nearest_rotation(R + noise.double())
+    assert (rotation_angle(near.transpose(-1, -2) @ R) < 5e-3).all()  # a few times the noise
+    # a reflection's nearest rotation is proper: determinant +1, not -1
+    mirror = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))
+    proper = matrix_to_nearest_rotation(R @ mirror)
+    assert torch.allclose(torch.linalg.det(proper), torch.ones(200, dtype=torch.float64))
+    eye = torch.eye(3, dtype=torch.float64).expand_as(proper)
+    assert torch.allclose(proper.transpose(-1, -2) @ proper, eye, atol=1e-10)

@@ -10,6 +10,7 @@ from torch import Tensor
 from .rotations import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
+    matrix_to_nearest_rotation,
     matrix_to_quaternion,
     quaternion_to_matrix,
 )
@@ -130,10 +131,7 @@ def points_to_rigid_transform(points_a: Tensor, points_b: Tensor) -> Tensor:
     determinant fixed to +1); needs ``N >= 3`` points not on one line."""
     mean_a, mean_b = points_a.mean(-2, keepdim=True), points_b.mean(-2, keepdim=True)
     covariance = (points_b - mean_b).transpose(-1, -2) @ (points_a - mean_a)
-    u, _, vh = torch.linalg.svd(covariance)
-    fix = torch.ones_like(u[..., 0])
-    fix[..., 2] = torch.sign(torch.linalg.det(vh.transpose(-1, -2) @ u.transpose(-1, -2)))
-    rotation = vh.transpose(-1, -2) @ torch.diag_embed(fix) @ u.transpose(-1, -2)
+    rotation = matrix_to_nearest_rotation(covariance).transpose(-1, -2)
     translation = mean_a[..., 0, :] - (rotation @ mean_b[..., 0, :, None])[..., 0]
     return rotation_translation_to_transform(rotation, translation)
 
@@ -142,8 +140,5 @@ def transforms_to_mean(transforms: Tensor) -> Tensor:
     """The mean ``(..., 4, 4)`` of ``(..., N, 4, 4)`` rigid transforms: the rotation nearest the
     sum of the rotations (chordal L2 mean: SVD, determinant fixed to +1) and the mean
     translation."""
-    u, _, vh = torch.linalg.svd(transforms[..., :3, :3].sum(-3))
-    fix = torch.ones_like(u[..., 0])
-    fix[..., 2] = torch.sign(torch.linalg.det(u @ vh))
-    rotation = u @ torch.diag_embed(fix) @ vh
+    rotation = matrix_to_nearest_rotation(transforms[..., :3, :3].sum(-3))
     return rotation_translation_to_transform(rotation, transforms[..., :3, 3].mean(-2))

@@ -104,6 +104,16 @@ def matrix_to_rotation_6d(rotation: Tensor) -> Tensor:
     return torch.cat([rotation[..., :, 0], rotation[..., :, 1]], dim=-1)
 
 
+def matrix_to_nearest_rotation(matrix: Tensor) -> Tensor:
+    """The rotation ``(..., 3, 3)`` nearest ``(..., 3, 3)`` matrices in the Frobenius norm:
+    ``U diag(1, 1, det(U V^T)) V^T`` of their SVD ``U S V^T`` (Kabsch, orthogonal Procrustes,
+    the chordal mean of a sum of rotations)."""
+    u, _, vh = torch.linalg.svd(matrix)
+    fix = torch.ones_like(u[..., 0])
+    fix[..., 2] = torch.sign(torch.linalg.det(u @ vh))
+    return u @ torch.diag_embed(fix) @ vh
+
+
 def rotation_angle(rotation: Tensor) -> Tensor:
     """Geodesic angle ``(...)`` in ``[0, pi]`` of ``(..., 3, 3)`` rotations from the identity."""
     q = matrix_to_quaternion(rotation)
