@@ -45,6 +45,11 @@ class RenderConfig:
     ``N`` random lights (view ``i`` by light ``i mod N``) and draws a pair's two views under one
     of them, as a servo's current and target images share their scene's light (online: each
     pair's views share one fresh light). Shading then tells the camera's motion as well.
+
+    ``elevation_sampling``: the cameras area-uniform on the hemisphere above
+    ``min_elevation_deg`` (``area``), or uniform in elevation (``uniform``: 3.4 times as many
+    views from above 70 deg: a quarter of them, against 7 % of the area, as a camera looking
+    down on a table sees the objects).
     """
 
     image_size: int = 64
@@ -58,6 +63,7 @@ class RenderConfig:
     randomize_lighting: bool = True
     lights: int = 0
     background: Literal["random", "black"] = "random"
+    elevation_sampling: Literal["area", "uniform"] = "area"
     min_mask_fraction: float = 0.01
     allow_truncation: bool = False
 
@@ -74,6 +80,7 @@ class RenderConfig:
             "occluder_probability": 0.0 <= self.occluder_probability <= 1.0,
             "lights": self.lights >= 0,
             "background": self.background in ("random", "black"),
+            "elevation_sampling": self.elevation_sampling in ("area", "uniform"),
             "min_mask_fraction": 0.0 < self.min_mask_fraction < 1.0,
         }
         hints = {
@@ -83,6 +90,7 @@ class RenderConfig:
             "radius_range": "metres with 0.05 <= min <= max <= 10",
             "max_occluders": f"0..{len(OCCLUDER_SHAPES)}",
             "background": "'random' or 'black'",
+            "elevation_sampling": "'area' or 'uniform'",
             "lights": "0 (a light per view) or the number of lights per object",
         }
         for key, ok in checks.items():
@@ -114,7 +122,12 @@ class RenderConfig:
         return intrinsics_from_fov(math.radians(self.fov_deg), self.render_size, self.render_size)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields, ``elevation_sampling`` only where it is not ``area`` (so the banks of
+        configs from before it keep their keys)."""
+        fields = asdict(self)
+        if fields["elevation_sampling"] == "area":
+            del fields["elevation_sampling"]
+        return fields
 
 
 @dataclass

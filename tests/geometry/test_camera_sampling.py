@@ -79,6 +79,22 @@ def test_hemisphere_is_area_uniform():
     assert (sample_hemisphere(1000, g, math.radians(30))[:, 2] >= 0.5 - 1e-6).all()
 
 
+def test_hemisphere_uniform_in_elevation():
+    g = torch.Generator().manual_seed(2)
+    n, low = 20000, math.radians(10)
+    d = sample_hemisphere(n, g, low, uniform_elevation=True)
+    assert torch.allclose(d.norm(dim=-1), torch.ones(n), atol=1e-5)
+    elevation = torch.asin(d[:, 2].clamp(-1, 1))
+    critical = 1.95 / math.sqrt(n)  # KS at alpha = 0.001
+    assert ks_uniform(elevation, low, math.pi / 2) < critical
+    assert ks_uniform(torch.atan2(d[:, 1], d[:, 0]), -math.pi, math.pi) < critical
+    # a quarter above 70 deg, where the area-uniform sampler puts 7 %
+    above = math.sin(math.radians(70))
+    assert abs(float((d[:, 2] > above).double().mean()) - 0.25) < 0.02
+    area = sample_hemisphere(n, g, low)
+    assert abs(float((area[:, 2] > above).double().mean()) - 0.073) < 0.01
+
+
 def test_roll_uniform_and_pose_sampling_ranges():
     g = torch.Generator().manual_seed(1)
     roll = sample_roll(20000, g)

@@ -141,3 +141,22 @@ def test_parked_meshes_are_left_out_of_the_renders_and_change_no_pixel(assets, s
     assert bodies[0].is_enabled
     place(entity)
     assert not bodies[0].is_enabled and np.allclose(entity.pose.p, PARKED)
+
+
+def test_uniform_elevation_sampling_reaches_the_renderer(assets):
+    center = assets[0].center
+    share_above_70 = {}
+    for sampling in ("area", "uniform"):
+        renderer = ObjectRenderer(assets[:1], RenderConfig(elevation_sampling=sampling))
+        offsets = renderer.sample_pose(0, np.random.default_rng(0), n=4000)[:, :3, 3] - center
+        sine = offsets[:, 2] / np.linalg.norm(offsets, axis=1)
+        share_above_70[sampling] = float((sine > math.sin(math.radians(70))).mean())
+    assert share_above_70["area"] == pytest.approx(0.073, abs=0.015)
+    assert share_above_70["uniform"] == pytest.approx(0.25, abs=0.025)
+
+
+def test_elevation_sampling_is_checked_and_keys_only_where_set():
+    assert "elevation_sampling" not in RenderConfig().to_dict()  # old banks keep their keys
+    assert RenderConfig(elevation_sampling="uniform").to_dict()["elevation_sampling"] == "uniform"
+    with pytest.raises(ValueError, match="elevation_sampling"):
+        RenderConfig(elevation_sampling="polar")

@@ -10,9 +10,14 @@ from .rotations import axis_angle_to_matrix
 
 
 def sample_hemisphere(
-    n: int, generator: torch.Generator | None = None, min_elevation: float = 0.0
+    n: int,
+    generator: torch.Generator | None = None,
+    min_elevation: float = 0.0,
+    uniform_elevation: bool = False,
 ) -> Tensor:
-    """``(n, 3)`` unit vectors area-uniform on the upper hemisphere above ``min_elevation`` rad.
+    """``(n, 3)`` unit vectors area-uniform on the upper hemisphere above ``min_elevation`` rad,
+    or with ``uniform_elevation`` uniform in elevation (denser towards the pole: above 70 deg
+    a quarter of the directions from 10 deg, against 7 % of the area).
 
     Area-uniform on a sphere means ``z = cos(polar angle)`` is uniform (Archimedes), so ``z`` is
     drawn uniformly in ``[sin(min_elevation), 1]`` and the azimuth uniformly in ``[-pi, pi)``.
@@ -20,8 +25,11 @@ def sample_hemisphere(
     if not 0.0 <= min_elevation < 0.5 * math.pi:
         raise ValueError(f"min_elevation={min_elevation!r} rad must lie in [0, pi/2)")
     u = torch.rand(n, 2, generator=generator, dtype=torch.float64)
-    z_min = math.sin(min_elevation)
-    z = z_min + (1 - z_min) * u[:, 0]
+    if uniform_elevation:
+        z = torch.sin(min_elevation + (0.5 * math.pi - min_elevation) * u[:, 0])
+    else:
+        z_min = math.sin(min_elevation)
+        z = z_min + (1 - z_min) * u[:, 0]
     azimuth = (2 * u[:, 1] - 1) * math.pi
     radial = (1 - z * z).clamp_min(0).sqrt()
     return torch.stack([radial * azimuth.cos(), radial * azimuth.sin(), z], -1).float()
@@ -39,17 +47,19 @@ def sample_camera_poses(
     lookat_jitter: float = 0.0,
     min_elevation: float = 0.0,
     generator: torch.Generator | None = None,
+    uniform_elevation: bool = False,
 ) -> Tensor:
     """``(n, 4, 4)`` OpenCV camera poses ``T_world_cam`` around a ``(3,)`` world ``center``.
 
-    Positions are area-uniform on the upper hemisphere at a radius uniform in ``radius_range``;
+    Positions are area-uniform on the upper hemisphere (``sample_hemisphere``; or uniform in
+    elevation) at a radius uniform in ``radius_range``;
     each camera looks at ``center`` plus a jitter uniform in a ball of radius ``lookat_jitter``
     (so raw views are not centred), with roll uniform in ``[-pi, pi]``.
     """
     low, high = radius_range
     if not 0 < low <= high:
         raise ValueError(f"radius_range={radius_range!r} must satisfy 0 < min <= max (metres)")
-    directions = sample_hemisphere(n, generator, min_elevation)
+    directions = sample_hemisphere(n, generator, min_elevation, uniform_elevation)
     radii = low + (high - low) * torch.rand(n, 1, generator=generator)
     jitter_direction = torch.randn(n, 3, generator=generator)
     jitter_direction = jitter_direction / jitter_direction.norm(dim=-1, keepdim=True)

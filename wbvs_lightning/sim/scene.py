@@ -243,6 +243,7 @@ class ObjectRenderer:
             config.lookat_jitter,
             math.radians(config.min_elevation_deg),
             generator,
+            config.elevation_sampling == "uniform",
         ).numpy()
         return poses[0] if n == 1 else poses
 

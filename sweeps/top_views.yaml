@@ -1,0 +1,13 @@
+# python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/top_views.yaml
+# The main job on views drawn uniform in elevation instead of area-uniform on the hemisphere:
+# a quarter of them from above 70 deg (against 7 %), where CNS's tabletop protocol puts every
+# camera and where the main job's estimate is worst (results/servo/README.md, "CNS episode 29").
+trainer:
+  logger:
+    class_path: lightning.pytorch.loggers.CSVLogger
+    init_args:
+      save_dir: runs
+      name: top_views
+data:
+  render:
+    elevation_sampling: uniform
