@@ -1,7 +1,8 @@
 # python -m wbvs_lightning fit -c sweeps/centering.yaml -c sweeps/top_views.yaml
 # The main job on views drawn uniform in elevation instead of area-uniform on the hemisphere:
 # a quarter of them from above 70 deg (against 7 %), where CNS's tabletop protocol puts every
-# camera and where the main job's estimate is worst (results/servo/README.md, "CNS episode 29").
+# camera and where the main job is weaker for four of the six objects. Measured in seed 0: the
+# top views gain, the mustard bottle's does not, the can is not learnt (results/training/README.md).
 trainer:
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

@@ -450,6 +450,10 @@ CASES = {
         ["servo", "--controller", "ours", "--ckpt", "{pose}", "--rolls", "0"],
         "rolls=0 must be 1, or more for a model trained on centred views",
     ),
+    "servo with a visible share of 1 or more": (
+        ["servo", "--controller", "ours", "--ckpt", "{pose}", "--min_visible", "1.5"],
+        "min_visible=1.5 must lie in [0, 1): the learned stage does not act on a look",
+    ),
     "bench-estimate with no rolled copies": (
         ["bench-estimate", "--ckpt", "{pose}", "--rolls", "[0]"],
         "--rolls=(0,) must list numbers of copies, each at least 1",

@@ -11,7 +11,7 @@ import wbvs_lightning
 from tests.test_cli import ROOT, fit
 from wbvs_lightning.estimator import MAX_LIGHT_GAIN, PoseEstimator, match_light
 from wbvs_lightning.geometry import rotation_translation_to_transform, transform_to_pose7
-from wbvs_lightning.servo.controllers import LearnedController
+from wbvs_lightning.servo.controllers import MIN_VISIBLE_SHARE, LearnedController, make_controller
 from wbvs_lightning.servo.fine import object_distance
 from wbvs_lightning.sim.assets import load_objects
 from wbvs_lightning.sim.scene import ObjectRenderer
@@ -75,6 +75,15 @@ def test_a_mostly_hidden_object_gets_no_command(estimator, views):
     )
     everywhere.set_intrinsics(estimator.render.render_K.numpy())
     assert everywhere.command(hidden_below(0.05), target) is not None
+
+
+def test_the_visible_share_reaches_the_learned_stage_of_every_controller(checkpoint):
+    K = np.diag([100.0, 100.0, 1.0])
+    assert make_controller("ours", checkpoint, K).min_visible == MIN_VISIBLE_SHARE
+    assert make_controller("ours", checkpoint, K, min_visible=0.0).min_visible == 0.0
+    assert make_controller("ours+vs", checkpoint, K, min_visible=0.5).coarse.min_visible == 0.5
+    with pytest.raises(ValueError, match=r"min_visible=1.0 must lie in \[0, 1\)"):
+        make_controller("ours", checkpoint, K, min_visible=1.0)
 
 
 def test_a_batch_answers_as_its_items_and_torch_in_gives_torch_out(estimator, views):

@@ -15,9 +15,11 @@ from ..servo.controllers import (
     DEFAULT_FINE,
     HANDOVER_DEG,
     HANDOVER_M,
+    MIN_VISIBLE_SHARE,
     HybridController,
     LearnedController,
     check_controller,
+    check_min_visible,
     make_controller,
 )
 from ..servo.episodes import (
@@ -113,6 +115,7 @@ def run_benchmark(
     segmenter: str | Path | None = None,
     match_light: bool = True,
     rolls: int = 1,
+    min_visible: float = MIN_VISIBLE_SHARE,
 ) -> dict:
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
@@ -120,9 +123,10 @@ def run_benchmark(
     simulator's, or the ``segmenter``'s (``predicted``: the target image's too;
     ``predicted-current``: the target keeps its given mask). Everything is checked before the
     first episode runs; the folder is locked while the run writes into it (a second run into it
-    stops, naming the first's process). ``match_light`` and ``rolls``: the learned stage's
-    (``make_controller``)."""
+    stops, naming the first's process). ``match_light``, ``rolls`` and ``min_visible``: the
+    learned stage's (``make_controller``)."""
     check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
+    check_min_visible(min_visible)
     predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
     check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)
@@ -134,7 +138,15 @@ def run_benchmark(
     scene_config = scene_config.with_image_size(wrist_image_size)
     K = scene_config.K.numpy()
     controller = make_controller(
-        controller_kind, checkpoint, K, fine, handover_deg, handover_m, match_light, rolls
+        controller_kind,
+        checkpoint,
+        K,
+        fine,
+        handover_deg,
+        handover_m,
+        match_light,
+        rolls,
+        min_visible=min_visible,
     )
     learned = controller.coarse if isinstance(controller, HybridController) else controller
     if isinstance(learned, LearnedController):
@@ -162,6 +174,8 @@ def run_benchmark(
         identity["match_light"] = match_light
         if rolls != 1:  # (the default's folders, from before the option too, record none)
             identity["rolls"] = rolls
+        if min_visible != MIN_VISIBLE_SHARE:  # likewise
+            identity["min_visible"] = min_visible
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
         identity |= {
             "masks": predicted.source,

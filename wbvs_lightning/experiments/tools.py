@@ -14,7 +14,7 @@ from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
 from ..files import check_writable
 from ..masks import MaskPredictor
-from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M
+from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M, MIN_VISIBLE_SHARE
 from ..servo.episodes import (
     CANDIDATES,
     CNS_POSITION,
@@ -257,6 +257,7 @@ def servo(
     segmenter: str | None = None,
     match_light: bool = True,
     rolls: int = 1,
+    min_visible: float = MIN_VISIBLE_SHARE,
 ) -> None:
     """Closed-loop servo benchmark of a controller over an episodes file.
 
@@ -282,6 +283,8 @@ def servo(
         rolls: the learned stage's estimate is the mean over this many copies of the current
             view rolled about the centred camera's axis (1: one estimate, as the paper; a
             centred model only).
+        min_visible: the learned stage does not act on a look showing less than this share of
+            the object's apparent size in the target image (mostly hidden; 0: it always acts).
     """
     out = out or default_out(controller, episodes, ckpt, masks)
     run_benchmark(
@@ -300,6 +303,7 @@ def servo(
         segmenter=segmenter,
         match_light=match_light,
         rolls=rolls,
+        min_visible=min_visible,
     )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")

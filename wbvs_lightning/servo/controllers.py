@@ -114,6 +114,16 @@ class StageController(Controller):
 MIN_VISIBLE_SHARE = 0.2  # of the target's apparent size: less of the object is mostly hidden
 
 
+def check_min_visible(min_visible: float) -> None:
+    """``ValueError`` unless ``min_visible`` lies in ``[0, 1)``."""
+    if not 0.0 <= min_visible < 1.0:
+        raise ValueError(
+            f"min_visible={min_visible} must lie in [0, 1): the learned stage does not act on a "
+            "look that shows less than this share of the object's apparent size in the target "
+            f"image (0: it always acts; default {MIN_VISIBLE_SHARE})"
+        )
+
+
 def apparent_size(view: View) -> float | None:
     """The object's share of ``view``'s image times its squared distance (m^2): the same from
     near or far for one viewpoint, so its ratio between two views is how much of the object
@@ -152,6 +162,7 @@ class LearnedController(Controller):
         rolls: int = 1,
         min_visible: float = MIN_VISIBLE_SHARE,
     ) -> None:
+        check_min_visible(min_visible)
         self.estimator = PoseEstimator(model, render, pair, match_light=match_light, rolls=rolls)
         self.min_visible = min_visible
         self.objects = objects or []  # what the model was trained on (empty: not known)
@@ -353,12 +364,13 @@ def make_controller(
     handover_m: float = HANDOVER_M,
     match_light: bool = True,
     rolls: int = 1,
+    min_visible: float = MIN_VISIBLE_SHARE,
 ) -> Controller:
     """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
     camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
     (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
-    model followed by the ``fine`` stage. ``match_light`` and ``rolls``: the learned stage's
-    (see ``LearnedController``)."""
+    model followed by the ``fine`` stage. ``match_light``, ``rolls`` and ``min_visible``: the
+    learned stage's (see ``LearnedController``)."""
     check_controller(kind, fine, handover_deg, handover_m)
     if kind == "oracle":
         return OracleController()
@@ -375,7 +387,9 @@ def make_controller(
         raise ValueError(
             f"{checkpoint} holds a {found}; controller {kind} needs {expected.__name__}"
         )
-    controller = LearnedController(model, render, pair, learned, K, run.objects, match_light, rolls)
+    controller = LearnedController(
+        model, render, pair, learned, K, run.objects, match_light, rolls, min_visible
+    )
     if kind == learned:
         return controller
     return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)
