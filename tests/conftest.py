@@ -14,6 +14,14 @@ def assets():
 
 
 @pytest.fixture(scope="session")
+def pool():
+    """A target (the cracker box) and three other objects to stand beside it."""
+    return load_objects(
+        ["003_cracker_box", "004_sugar_box", "007_tuna_fish_can", "008_pudding_box"]
+    )
+
+
+@pytest.fixture(scope="session")
 def small_render() -> RenderConfig:
     return RenderConfig(image_size=64)
 

@@ -11,8 +11,7 @@ import torch
 import yaml
 from lightning.pytorch.callbacks import Callback
 
-from wbvs_lightning.cli import lightning_cli
-from wbvs_lightning.experiments.tools import TOOLS
+from wbvs_lightning.cli import TOOLS, lightning_cli
 from wbvs_lightning.models import AbsolutePoseModule, DivergenceError, EquivariantModule, RPRModule
 from wbvs_lightning.recipe import InputRecipe
 

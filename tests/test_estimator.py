@@ -9,12 +9,13 @@ import torch
 
 import wbvs_lightning
 from tests.test_cli import ROOT, fit
-from wbvs_lightning.estimator import MAX_LIGHT_GAIN, PoseEstimator, match_light
+from wbvs_lightning.estimator import PoseEstimator
 from wbvs_lightning.geometry import rotation_translation_to_transform, transform_to_pose7
 from wbvs_lightning.servo.controllers import MIN_VISIBLE_SHARE, LearnedController, make_controller
 from wbvs_lightning.servo.fine import object_distance
 from wbvs_lightning.sim.assets import load_objects
 from wbvs_lightning.sim.scene import ObjectRenderer
+from wbvs_lightning.views import MAX_LIGHT_GAIN, match_light
 
 
 @pytest.fixture(scope="module")

@@ -17,12 +17,31 @@ from pathlib import Path
 import docstring_parser
 from jsonargparse import ActionConfigFile, ActionYesNo, ArgumentError, ArgumentParser
 
+from .experiments import tools
 from .experiments.lightning import LIGHTNING_COMMANDS, lightning_cli
-from .experiments.tools import TOOLS
 from .files import LockedError
 from .sim.assets import AssetError
 
-__all__ = ["lightning_cli", "main", "tool_parser"]
+__all__ = ["TOOLS", "lightning_cli", "main", "tool_parser"]
+
+# command name -> tool (``experiments/tools.py``); ``python -m wbvs_lightning <name> --help``
+# shows its options
+TOOLS = {
+    "preview": tools.preview,
+    "bench-data": tools.bench_data,
+    "bench-bank": tools.bench_bank,
+    "bench-train": tools.bench_train,
+    "bench-segment": tools.bench_segment,
+    "bench-estimate": tools.bench_estimate,
+    "bench-elevation": tools.bench_elevation,
+    "report-training": tools.report_training,
+    "servo": tools.servo,
+    "make-episodes": tools.make_episodes,
+    "export-views": tools.export_views,
+    "report-servo": tools.report_servo,
+    "sweep": tools.sweep,
+    "report-sweep": tools.report_sweep,
+}
 # a tool parameter of this name takes the fit's command line given after ``--``
 FIT_ARGS = "fit_args"
 

@@ -14,7 +14,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .data.pairs import check_rolls, prepare_views
 from .geometry import (
     centred_pose_to_transform,
     intrinsics_from_fov,
@@ -25,6 +24,7 @@ from .masks import MaskPredictor
 from .models import RelativePoseModule
 from .recipe import PairConfig, RenderConfig
 from .runs import load_run
+from .views import check_rolls, match_light, prepare_views, reduce_to_focal
 
 Array = np.ndarray | Tensor
 
@@ -133,88 +133,12 @@ def _rigid(T: Array) -> Tensor:
     return torch.from_numpy(matrix)
 
 
-MAX_LIGHT_GAIN = 4.0  # the most a channel is brightened or darkened by match_light
-SURROUNDINGS = 0.5  # the ring match_light reads, in units of the object's sqrt(area) in px
-
-
-def light_medians(images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-    """``(B, 2, 3)`` per-channel medians of uint8 ``images`` ``(B, H, W, 3)`` over each object
-    mask ``(B, H, W)`` (``[:, 0]``) and over the ring around it, ``SURROUNDINGS`` times the
-    object's size wide (``[:, 1]``), sampled on a grid of about 128 px a side; NaN where a
-    region holds no pixel."""
-    import cv2
-
-    step = max(1, min(images.shape[1:3]) // 128)
-    images, masks = images[:, ::step, ::step], masks[:, ::step, ::step]
-    medians = np.full((len(images), 2, 3), np.nan)
-    for index, (image, mask) in enumerate(zip(images, masks, strict=True)):
-        width = max(1, round(SURROUNDINGS * float(np.sqrt(mask.sum()))))
-        kernel = np.ones((2 * width + 1, 2 * width + 1), np.uint8)
-        ring = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
-        for region, pixels in enumerate((image[mask], image[ring])):
-            for channel in range(3) if len(pixels) else ():
-                counts = np.bincount(pixels[:, channel], minlength=256).cumsum()
-                medians[index, region, channel] = np.searchsorted(counts, (len(pixels) + 1) / 2)
-    return medians
-
-
-def match_light(
-    images: np.ndarray, masks: np.ndarray, reference: np.ndarray, reference_masks: np.ndarray
-) -> np.ndarray:
-    """``images`` ``(B, H, W, 3)`` uint8 brought to the light of ``reference`` (``(B, h, w, 3)``,
-    or one for all), each colour channel scaled by one gain: a change of the light's
-    intensity and colour temperature is, per channel, close to one gain (von Kries). The gain
-    is what the object (``masks`` ``(B, H, W)`` against ``reference_masks``) and the ring of
-    scene around it (mostly the table it stands on) agree on, channel by channel: the smaller
-    of their two median ratios where both brighten or both darken, else none. A light change
-    shows on both; another face of the object, or another surface behind it, shows on one only
-    and is the view's, not the light's. Gains are clipped to ``1 / MAX_LIGHT_GAIN ..
-    MAX_LIGHT_GAIN``; a region empty or black in a channel gives that channel no gain."""
-    return match_light_medians(images, masks, light_medians(reference, reference_masks))
-
-
-def match_light_medians(
-    images: np.ndarray, masks: np.ndarray, reference_medians: np.ndarray
-) -> np.ndarray:
-    """``match_light`` against the reference's ``light_medians`` ``(B, 2, 3)`` (or one for
-    all), for a reference that stays the same over many images."""
-    import cv2
-
-    medians = light_medians(images, masks)
-    ratios = reference_medians / np.maximum(medians, 1)
-    logs = np.log(np.clip(np.nan_to_num(ratios, nan=1.0), 1 / MAX_LIGHT_GAIN, MAX_LIGHT_GAIN))
-    logs = np.where(medians < 1, 0.0, logs)
-    agreed = np.where(logs[:, 0] * logs[:, 1] > 0, 1.0, 0.0) * np.sign(logs[:, 0])
-    gains = np.exp(agreed * np.abs(logs).min(1))
-    tables = np.clip(np.rint(np.arange(256)[:, None] * gains[:, None, :]), 0, 255)
-    tables = tables.astype(np.uint8)[:, :, None, :]  # (B, 256, 1, 3): cv2.LUT's layout
-    return np.stack([cv2.LUT(image, table) for image, table in zip(images, tables, strict=True)])
-
-
 def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
     masks = _numpy(masks).astype(bool)
     masks = masks.reshape(images.shape[:3]) if masks.size == images[..., 0].size else masks
     if masks.shape != images.shape[:3]:
         raise ValueError(f"masks of shape {masks.shape} do not match images {images.shape}")
     return masks
-
-
-def reduce_to_focal(
-    rgb: np.ndarray, mask: np.ndarray, K: Tensor, focal: float
-) -> tuple[np.ndarray, np.ndarray, Tensor]:
-    """A view ``(H, W, 3)`` / ``(H, W)`` of intrinsics ``K`` area-averaged so that its focal
-    length is at most ``focal`` px (mask: more than half covered), with its new ``K``."""
-    import cv2
-
-    factor = float(K[0, 0]) / focal
-    if factor <= 1 + 1e-6:
-        return rgb, mask, K
-    height, width = mask.shape
-    size = (max(1, round(width / factor)), max(1, round(height / factor)))
-    rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-    mask = cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
-    K = torch.diag(torch.tensor([size[0] / width, size[1] / height, 1.0])) @ K
-    return rgb, mask, K
 
 
 class PoseEstimator:

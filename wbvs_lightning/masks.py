@@ -8,9 +8,9 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from .data.segmentation import images_to_tensor, reduce_rgb
 from .models import SegmentationModule
 from .runs import load_segmenter
+from .views import images_to_tensor, reduce_rgb
 
 MIN_OBJECT_FRACTION = 0.0005  # of the image: less of the object than this is not seen
 KEEP_FRACTION = 0.2  # of the largest piece: smaller pieces are stray pixels, not the object

@@ -5,6 +5,7 @@ layer reads these; this module imports nothing of the package but ``geometry``."
 
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -32,6 +33,20 @@ DEFAULT_OBJECTS = [
     "009_gelatin_box",
     "035_power_drill",
 ]
+
+MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
+
+
+def is_mesh_path(object_id: str) -> bool:
+    """Whether an entry of ``data.objects`` names a mesh file rather than a packaged id."""
+    return Path(object_id).suffix.lower() in MESH_SUFFIXES
+
+
+def object_id_of(entry: str) -> str:
+    """The id of a ``data.objects`` entry: a mesh file's stem, a views folder's name, else the
+    packaged id itself."""
+    return Path(entry).stem if is_mesh_path(entry) else Path(entry).name
+
 
 MAX_RENDER_SIZE = 2048  # px of a render's side (image_size * supersample), as the wrist camera
 

@@ -16,8 +16,7 @@ from .models import (
     SegmentationModule,
 )
 from .models.base import checkpoint_recipe
-from .recipe import InputRecipe, PairConfig, RenderConfig
-from .sim.assets import object_id_of
+from .recipe import InputRecipe, PairConfig, RenderConfig, object_id_of
 
 # init arguments of the LightningModules that are nets (saved as class_path/init_args)
 NET_ARGUMENTS = ("extractor", "transformer", "regressor", "net")

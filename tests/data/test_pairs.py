@@ -112,7 +112,7 @@ def test_bad_pair_values():
 
 
 def test_rolled_copies_turn_the_centred_view_about_its_axis(renderer):
-    from wbvs_lightning.data.pairs import prepare_views
+    from wbvs_lightning.views import prepare_views
 
     view = renderer.sample_view(0, np.random.default_rng(3))
     config = PairConfig(centering=True, object_size=0.45)

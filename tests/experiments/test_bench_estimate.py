@@ -6,9 +6,9 @@ import pytest
 from tests.servo.conftest import SCENE
 from tests.test_cli import fit
 from wbvs_lightning.cli import main
-from wbvs_lightning.experiments.servo_run import save_episodes
-from wbvs_lightning.servo.episodes import generate_episodes
-from wbvs_lightning.sim.robot import PandaKinematics
+from wbvs_lightning.servo.episodes import save_episodes
+from wbvs_lightning.servo.making import generate_episodes
+from wbvs_lightning.sim.kinematics import PandaKinematics
 
 
 def test_bench_estimate_scores_every_first_step_for_each_number_of_rolls(tmp_path, assets, capsys):

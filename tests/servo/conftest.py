@@ -1,8 +1,9 @@
 import pytest
 
-from wbvs_lightning.experiments.servo_run import save_episodes
-from wbvs_lightning.servo.episodes import generate_episodes
-from wbvs_lightning.sim.robot import PandaKinematics, RobotSceneConfig
+from wbvs_lightning.servo.episodes import save_episodes
+from wbvs_lightning.servo.making import generate_episodes
+from wbvs_lightning.sim.kinematics import PandaKinematics
+from wbvs_lightning.sim.robot import RobotSceneConfig
 
 SCENE = RobotSceneConfig(image_size=64)
 

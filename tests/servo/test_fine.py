@@ -6,15 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from wbvs_lightning.geometry import twist_to_transform
+from wbvs_lightning.geometry import depth_to_surface_samples, twist_to_transform
 from wbvs_lightning.recipe import View
-from wbvs_lightning.servo.fine import (
-    FeatureStage,
-    PhotometricStage,
-    depth_to_normals,
-    joint_alignment,
-    surface_samples,
-)
+from wbvs_lightning.servo.fine import FeatureStage, PhotometricStage, joint_alignment
 
 SIZE = 128
 K = np.array([[220.0, 0, SIZE / 2], [0, 220.0, SIZE / 2], [0, 0, 1]])
@@ -47,19 +41,6 @@ def angle_deg(T: np.ndarray, T_true: np.ndarray) -> float:
     return math.degrees(math.acos(np.clip((np.trace(relative[:3, :3]) - 1) / 2, -1, 1)))
 
 
-def test_normals_of_a_tilted_plane_are_its_normal_and_stop_short_of_its_edge():
-    normal = np.array([0.1, -0.1, -1.0]) / np.linalg.norm([0.1, -0.1, -1.0])  # faces the camera
-    distance = -0.5  # the plane n . p = -0.5: 0.5 m away along its normal
-    ray = rays()
-    depth = (distance / (ray @ normal)).astype(np.float32)
-    mask = np.ones((SIZE, SIZE), bool)
-    mask[:, 60:] = False  # the object ends at column 60
-    view = View(np.zeros((SIZE, SIZE, 3), np.uint8), mask, depth, np.eye(4, dtype=np.float32))
-    normals, valid = depth_to_normals(view, K)
-    assert valid[10:-10, 10:50].all() and not valid[:, 57:].any()
-    assert np.abs(normals[valid] - normal).max() < 1e-3
-
-
 def test_joint_alignment_corrects_matches_that_a_light_shifted_by_pixels():
     """Matched pixels all 3 px off (a changed light moves the keypoints) mislead the fit on
     the matches alone by about 0.8 deg; with the box's depth surface it lands within 0.3 deg
@@ -75,7 +56,7 @@ def test_joint_alignment_corrects_matches_that_a_light_shifted_by_pixels():
     pixels_a = moved[:, :2] / moved[:, 2:] @ K[:2, :2].T + K[:2, 2]
     pixels_a = pixels_a + np.array([3.0, 0.0]) + rng.normal(0, 0.2, pixels_a.shape)
     start = twist_to_transform(torch.tensor([0.005, 0.0, 0.0, 0.02, 0.0, 0.0])).numpy() @ T_a_b
-    surface = surface_samples(target, K, 2000)
+    surface = depth_to_surface_samples(target.depth, target.mask, K, 2000)
     args = (start, surface, current, K, points_b, pixels_a)
     matches_only, support = joint_alignment(*args, 0.002, 1.0, min_surface_points=10**6)
     both, support_both = joint_alignment(*args, 0.002, 1.0)

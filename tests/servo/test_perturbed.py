@@ -12,25 +12,14 @@ from tests.servo.conftest import SCENE
 from wbvs_lightning.cli import main
 from wbvs_lightning.experiments.reports.servo import by_perturbation
 from wbvs_lightning.geometry import geodesic_angle, sample_tabletop_poses
+from wbvs_lightning.perturbations import IntrinsicsError, Perturbation
 from wbvs_lightning.servo.controllers import OracleController
-from wbvs_lightning.servo.episodes import (
-    FORMAT,
-    FORMAT_V1,
-    EpisodeError,
-    kind_sets,
-    load_episodes,
-    wanted_baselines,
-)
-from wbvs_lightning.servo.fine import (
-    FeatureStage,
-    FineStage,
-    StageChain,
-    back_project,
-    depth_interior,
-)
+from wbvs_lightning.servo.episodes import FORMAT, FORMAT_V1, EpisodeError, load_episodes
+from wbvs_lightning.servo.fine import FeatureStage, FineStage, StageChain
 from wbvs_lightning.servo.loop import run_episode
-from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
-from wbvs_lightning.sim.world import IntrinsicsError, Perturbation
+from wbvs_lightning.servo.making import kind_sets, wanted_baselines
+from wbvs_lightning.sim.kinematics import HOME_Q, PandaKinematics
+from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
 
 
 def make(out, *args):
@@ -213,36 +202,3 @@ def test_the_arm_holds_still_while_the_controller_cannot_act_then_goes_on(
     result = run_episode(episodes[0], assets[0], scene, kinematics, BlindAtFirst())
     assert result.stages.startswith("HHC") and result.strict_success
     assert result.step_adds[1] == pytest.approx(result.step_adds[0])  # held: no move
-
-
-def test_back_projection_interpolates_depth_between_pixels_but_not_across_an_edge():
-    from wbvs_lightning.recipe import View
-
-    u = np.arange(32) + 0.5  # pixel centres
-    depth = np.tile(0.4 + 0.001 * u, (32, 1)).astype(np.float32)  # a plane tilted along u
-    depth[:, 20:] += 0.1  # a step: another surface
-    mask = np.ones((32, 32), bool)
-    view = View(np.zeros((32, 32, 3), np.uint8), mask, depth, np.eye(4, dtype=np.float32))
-    K = np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]])
-    pixels = np.array([[5.25, 7.5], [10.8, 3.1], [19.9, 8.0]], np.float32)
-    points, valid = back_project(view, pixels, K)
-    assert valid.all()
-    assert points[:2, 2] == pytest.approx(0.4 + 0.001 * pixels[:2, 0], abs=1e-6)  # on the plane
-    assert points[2, 2] == pytest.approx(depth[8, 19], abs=1e-6)  # at the step: its own pixel
-
-
-def test_depth_is_trusted_only_inside_the_masks_outline():
-    from wbvs_lightning.recipe import View
-
-    mask = np.zeros((32, 32), bool)
-    mask[8:24, 8:] = True  # an object cut by the image's right border
-    depth = np.where(mask, 0.5, 0.9).astype(np.float32)  # the table behind it at 0.9 m
-    view = View(np.zeros((32, 32, 3), np.uint8), mask, depth, np.eye(4, dtype=np.float32))
-    interior = depth_interior(view)
-    assert interior[9:23, 9:].all() and interior.sum() == 14 * 23  # the border column kept
-    assert not interior[8].any() and not interior[:, 8].any() and not interior[23].any()
-    np.testing.assert_array_equal(depth_interior(view, outline_px=0), mask)
-    K = np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]])
-    points, valid = back_project(view, np.array([[8.5, 15.5], [15.5, 15.5]], np.float32), K)
-    assert valid.tolist() == [False, True]  # the outline's pixel, the inside's
-    assert points[1, 2] == pytest.approx(0.5, abs=1e-6)

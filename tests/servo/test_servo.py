@@ -8,7 +8,6 @@ import pytest
 import torch
 import yaml
 
-from wbvs_lightning.experiments.servo_run import save_episodes
 from wbvs_lightning.geometry import rotation_angle, sample_poses_near
 from wbvs_lightning.servo.controllers import (
     Command,
@@ -18,17 +17,14 @@ from wbvs_lightning.servo.controllers import (
     apparent_size,
     make_controller,
 )
-from wbvs_lightning.servo.episodes import (
-    Episode,
-    EpisodeError,
-    generate_episodes,
-    load_episodes,
-)
+from wbvs_lightning.servo.episodes import Episode, EpisodeError, load_episodes, save_episodes
 from wbvs_lightning.servo.fine import FineStage, StageChain
 from wbvs_lightning.servo.loop import LoopConfig, reach, run_episode
+from wbvs_lightning.servo.making import generate_episodes
 from wbvs_lightning.servo.metrics import add_metric, cns_success, pcs, vitvs_success
 from wbvs_lightning.sim.assets import load_objects
-from wbvs_lightning.sim.robot import HOME_Q, PandaKinematics, PandaScene, RobotSceneConfig
+from wbvs_lightning.sim.kinematics import HOME_Q, PandaKinematics
+from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
 
 SCENE = RobotSceneConfig(image_size=160)
 ROOT = Path(__file__).resolve().parents[2]
@@ -609,7 +605,7 @@ def test_a_local_fine_stage_waits_for_the_coarse_stage_to_come_near_after_a_far_
 
 
 def test_an_unreachable_coarse_command_hands_over_to_the_fine_stage():
-    from wbvs_lightning.sim.scene import View
+    from wbvs_lightning.recipe import View
 
     blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
     current, target = (View(*blank, np.eye(4, dtype=np.float32)) for _ in range(2))
@@ -625,7 +621,7 @@ def test_an_unreachable_coarse_command_hands_over_to_the_fine_stage():
 def test_a_move_the_loop_undid_hands_over_to_the_fine_stage():
     """The loop undoes a move that lost the object: the coarse estimate behind it was wrong,
     so the fine stage acts from the look back where it started, at the camera's resolution."""
-    from wbvs_lightning.sim.scene import View
+    from wbvs_lightning.recipe import View
 
     blank = np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), np.ones((4, 4), np.float32)
     current, target = (View(*blank, np.eye(4, dtype=np.float32)) for _ in range(2))
@@ -674,7 +670,7 @@ def test_the_batch_that_once_broke_the_solver_makes_episodes():
     """Issue 13's batch: pytorch-kinematics' solve once raised 'the input matrix is singular'
     here; a breakdown is now a per-pose failure, so generation finishes."""
     from wbvs_lightning.data.datamodule import DEFAULT_OBJECTS
-    from wbvs_lightning.servo.episodes import generate_episodes
+    from wbvs_lightning.servo.making import generate_episodes
 
     assets = load_objects(DEFAULT_OBJECTS)
     centers = {asset.object_id: asset.center for asset in assets}

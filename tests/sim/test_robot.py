@@ -2,15 +2,14 @@ import numpy as np
 import pytest
 import torch
 
-from wbvs_lightning.sim.robot import (
+from wbvs_lightning.sim.kinematics import (
     HOME_Q,
     PANDA_ENV_VAR,
     T_HAND_CAM,
     PandaKinematics,
-    PandaScene,
-    RobotSceneConfig,
     panda_urdf_path,
 )
+from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
 
 
 @pytest.fixture(scope="module")

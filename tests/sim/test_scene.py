@@ -11,7 +11,8 @@ from wbvs_lightning.geometry import (
     transform_points,
 )
 from wbvs_lightning.recipe import RenderConfig
-from wbvs_lightning.sim.scene import PARKED, ObjectRenderer, place
+from wbvs_lightning.sim.props import PARKED, place
+from wbvs_lightning.sim.scene import ObjectRenderer
 
 
 def test_view_arrays(rendered_views, small_render):

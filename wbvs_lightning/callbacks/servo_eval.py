@@ -9,7 +9,8 @@ from ..servo.episodes import load_episodes
 from ..servo.loop import LoopConfig, PredictedMasks, run_episode
 from ..servo.metrics import pcs
 from ..sim.assets import available_objects, resolve_asset_root
-from ..sim.robot import PandaKinematics, PandaScene
+from ..sim.kinematics import PandaKinematics
+from ..sim.robot import PandaScene
 
 
 def spread_over_objects(episodes: list, count: int) -> list:

@@ -4,20 +4,11 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
-from ..geometry import (
-    centering_to_homography,
-    centred_camera_pose,
-    homography_to_grid,
-    masks_to_centering,
-    poses_to_relative,
-    rotation_about_z,
-    rotation_angle,
-    transform_to_pose7,
-)
+from ..geometry import poses_to_relative, rotation_angle, transform_to_pose7
 from ..recipe import PairConfig, RenderConfig, View
+from ..views import prepare_views
 
 
 def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np.ndarray:
@@ -27,93 +18,6 @@ def camera_angles(T_world_src: np.ndarray, T_world_candidates: np.ndarray) -> np
     candidates = np.asarray(T_world_candidates[:, :3, :3], dtype=np.float64)
     cosine = (np.einsum("ij,nij->n", src, candidates) - 1) / 2
     return np.arccos(np.clip(cosine, -1.0, 1.0))
-
-
-def check_rolls(rolls: int, config: PairConfig) -> None:
-    """``ValueError`` unless ``rolls`` is 1, or more for centred views."""
-    if rolls < 1 or (rolls > 1 and not config.centering):
-        raise ValueError(f"rolls={rolls} must be 1, or more for a model trained on centred views")
-
-
-def prepare_views(
-    rgb: np.ndarray,
-    mask: np.ndarray,
-    T_world_cam: np.ndarray,
-    render: RenderConfig,
-    config: PairConfig,
-    K: np.ndarray | Tensor | None = None,
-    rolls: int = 1,
-) -> dict[str, Tensor]:
-    """The per-view half of a pair, batched over ``N`` views: ``rgb`` uint8 ``(N, H, W, 3)``,
-    ``mask`` bool ``(N, H, W)``, ``T_world_cam`` ``(N, 4, 4)``, taken by a camera of OpenCV
-    intrinsics ``K`` ``(3, 3)`` or ``(N, 3, 3)``; ``None``: the training renders' camera
-    (``render.render_K``, ``H = W = render_size``).
-
-    Returns ``image`` float ``(N, 3, h, w)`` in [0, 1] at ``image_size`` (centred when
-    centering), ``mask`` of the fed image, ``T_world_cam``, ``T_world_view`` (the virtual
-    camera when centred), ``scale`` (the centering zoom, 1 without) and ``centering`` (its
-    rotation ``R_virtual_camera``, found from the mask alone). The views are first warped into
-    the training camera (``render_K`` at ``render_size``; with centering, by the same warp),
-    which is exact for a pinhole camera, then area-averaged down to ``image_size``.
-
-    ``rolls`` > 1 (centering only): each view comes out ``rolls`` times, view by view, its
-    virtual camera turned about its optical axis by ``2 pi k / rolls`` (``k = 0..rolls-1``,
-    ``R_virtual_camera`` premultiplied by ``rotation_about_z``): the same centred view rolled in
-    the image, for an estimate averaged over the rolls (``PoseEstimator``).
-    """
-    check_rolls(rolls, config)
-    images = torch.from_numpy(np.array(rgb)).permute(0, 3, 1, 2).float() / 255
-    masks = torch.from_numpy(np.array(mask))
-    T_world_cam = torch.from_numpy(np.array(T_world_cam)).float()
-    count = len(images)
-    K_out = render.render_K
-    K_in = K_out if K is None else torch.as_tensor(K, dtype=torch.float32).cpu()
-    if K_in is not K_out and torch.allclose(K_in, K_out, rtol=1e-6, atol=1e-5):
-        K, K_in = None, K_out  # the training camera itself (up to rounding)
-    size = (render.render_size, render.render_size)
-    if config.centering:
-        # the zoom is set in the output camera's pixels
-        target = config.object_size * render.render_size
-        if K is not None:
-            target = target * K_in[..., 0, 0].expand(count) / K_out[0, 0]
-        centering = masks_to_centering(masks, K_in, target)
-        scale, rotation = centering.scale, centering.rotation
-        if rolls > 1:
-            angles = torch.arange(rolls) * (2 * math.pi / rolls)
-            rotation = (rotation_about_z(angles) @ rotation[:, None]).flatten(0, 1)
-            K_in = K_in.expand(count, 3, 3).repeat_interleave(rolls, 0)
-            scale, images, masks, T_world_cam = (
-                value.repeat_interleave(rolls, 0) for value in (scale, images, masks, T_world_cam)
-            )
-            count *= rolls
-        homography = centering_to_homography(K_in.expand(count, 3, 3), rotation, scale, K_out)
-        T_world_view = centred_camera_pose(T_world_cam, rotation)
-    else:
-        T_world_view = T_world_cam
-        scale, rotation = torch.ones(count), torch.eye(3).expand(count, 3, 3)
-        homography = (K_out @ torch.linalg.inv(K_in)).expand(count, 3, 3)
-    if (
-        config.centering
-        or tuple(images.shape[-2:]) != size
-        or not torch.allclose(homography, torch.eye(3))
-    ):
-        grid = homography_to_grid(homography, tuple(images.shape[-2:]), size)  # one for both
-        images = F.grid_sample(images, grid, mode="bilinear", align_corners=False)
-        masks = F.grid_sample(masks[:, None].float(), grid, mode="nearest", align_corners=False)
-        masks = masks[:, 0] > 0.5
-    if render.supersample > 1:
-        images = F.avg_pool2d(images, render.supersample)
-        masks = F.avg_pool2d(masks[:, None].float(), render.supersample)[:, 0] > 0.5
-    if config.mask_background:
-        images = images * masks[:, None]
-    return {
-        "image": images,
-        "mask": masks,
-        "T_world_cam": T_world_cam,
-        "T_world_view": T_world_view,
-        "scale": scale,
-        "centering": rotation,
-    }
 
 
 def prepared_to_pair(

@@ -12,7 +12,6 @@ import lightning as L
 import numpy as np
 import torch
 from torch import Tensor
-from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
@@ -20,33 +19,11 @@ from ..files import check_writable
 from ..recipe import DEFAULT_OBJECTS
 from ..sim.assets import ObjectAsset, available_objects, load_objects, resolve_asset_root
 from ..sim.clutter import ClutterConfig, ClutterRenderer
+from ..views import SIZE_MULTIPLE, input_size, reduce_rgb
 from .sources import _COMPLETE, available_memory_bytes, build_folder_once
 from .workers import index_chunks, map_with_renderer, useful_workers
 
 SEGMENTATION_BANK_VERSION = 1
-SIZE_MULTIPLE = 8  # the segmenters' input sides divide by this (the U-Net's poolings)
-
-
-def input_size(height: int, width: int, size: int) -> tuple[int, int]:
-    """The segmenter's input ``(h, w)`` for an image of ``height x width``: its longer side
-    ``size``, the shorter scaled alike, both rounded to a multiple of ``SIZE_MULTIPLE``."""
-    scale = size / max(height, width)
-    return tuple(
-        max(SIZE_MULTIPLE, SIZE_MULTIPLE * round(side * scale / SIZE_MULTIPLE))
-        for side in (height, width)
-    )
-
-
-def reduce_rgb(rgb: np.ndarray, size: int) -> np.ndarray:
-    """uint8 images ``(B, H, W, 3)`` area-averaged to the segmenter's input (``input_size``),
-    uint8 ``(B, h, w, 3)``: what the bank stores and what inference feeds the net."""
-    height, width = rgb.shape[1:3]
-    shape = input_size(height, width, size)
-    if shape == (height, width):
-        return np.ascontiguousarray(rgb)
-    images = torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float()
-    reduced = F.interpolate(images, size=shape, mode="area")
-    return reduced.round_().clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
 
 
 def reduce_labels(labels: np.ndarray, size: int) -> np.ndarray:
@@ -58,11 +35,6 @@ def reduce_labels(labels: np.ndarray, size: int) -> np.ndarray:
     rows = ((np.arange(shape[0]) + 0.5) * height / shape[0]).astype(np.int64)
     columns = ((np.arange(shape[1]) + 0.5) * width / shape[1]).astype(np.int64)
     return np.ascontiguousarray(labels[:, rows][:, :, columns])
-
-
-def images_to_tensor(rgb: np.ndarray) -> Tensor:
-    """uint8 ``(B, h, w, 3)`` to float ``(B, 3, h, w)`` in [0, 1]."""
-    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float().div_(255)
 
 
 def _render_images(

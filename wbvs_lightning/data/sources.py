@@ -16,7 +16,8 @@ from ..files import check_writable, exclusive_lock
 from ..recipe import PairConfig, RenderConfig, View
 from ..sim.assets import ObjectAsset
 from ..sim.scene import Light, ObjectRenderer
-from .pairs import camera_angles, draw_pair_indices, pick_in_range, prepare_views
+from ..views import prepare_views
+from .pairs import camera_angles, draw_pair_indices, pick_in_range
 from .workers import index_chunks, map_with_renderer, useful_workers
 
 BANK_FORMAT_VERSION = 2  # 2: each view seeded alone (1: one stream for the whole bank)

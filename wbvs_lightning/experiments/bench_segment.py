@@ -5,6 +5,7 @@ camera's resolution."""
 import time
 
 import numpy as np
+import pandas as pd
 
 from ..data.segmentation import image_rng, other_objects
 from ..masks import MaskPredictor
@@ -54,3 +55,14 @@ def measure(
         "image_size": clutter.image_size,
         "images": images,
     }
+
+
+def per_object(figures: dict) -> pd.DataFrame:
+    """``measure``'s figures as a table: ``object``, ``IoU``, ``found nowhere``; a last row
+    ``mean`` (mIoU)."""
+    rows = [
+        {"object": name, "IoU": iou, "found nowhere": figures["missed"][name]}
+        for name, iou in figures["iou"].items()
+    ]
+    rows.append({"object": "mean", "IoU": figures["miou"], "found nowhere": float("nan")})
+    return pd.DataFrame(rows)

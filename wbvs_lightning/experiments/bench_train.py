@@ -10,6 +10,8 @@ from pathlib import Path
 import torch
 import yaml
 
+from .lightning import lightning_cli
+
 VARIANT_KEYS = {"overrides", "threads", "interop_threads"}
 
 
@@ -142,4 +144,23 @@ def measure_training_throughput(model, datamodule, steps: int, warmup: int = 3) 
         "model_only": model_rate,
         "end_to_end": count / (time.perf_counter() - start),
         "device": device.type,
+    }
+
+
+def measure_fit(
+    fit_args: list[str], steps: int, threads: int | None = None, interop_threads: int | None = None
+) -> dict:
+    """``measure_training_throughput`` of the fit ``fit_args`` (LightningCLI arguments) in this
+    process, with its ``image_size``, ``batch`` and the ``threads`` / ``interop_threads`` used
+    (``None``: torch's own)."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    if interop_threads is not None:
+        torch.set_num_interop_threads(interop_threads)
+    cli = lightning_cli(fit_args, run=False)
+    rates = measure_training_throughput(cli.model, cli.datamodule, steps)
+    rates |= {"image_size": cli.datamodule.image_size, "batch": cli.datamodule.batch_size}
+    return rates | {
+        "threads": torch.get_num_threads(),
+        "interop_threads": torch.get_num_interop_threads(),
     }

@@ -10,8 +10,8 @@ from lightning.pytorch.cli import LightningCLI
 from ..data.datamodule import PairDataModule
 from ..data.segmentation import SegmentationDataModule
 from ..models import RelativePoseModule, SegmentationModule
+from ..recipe import object_id_of
 from ..runs import net_configs, read_checkpoint
-from ..sim.assets import object_id_of
 
 
 def recipe_fields(render, pair) -> dict:

@@ -5,6 +5,7 @@ already written, and only into a folder of the same identity."""
 
 import hashlib
 import json
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from ..servo.controllers import (
     HANDOVER_DEG,
     HANDOVER_M,
     MIN_VISIBLE_SHARE,
+    Controller,
     HybridController,
     LearnedController,
     check_controller,
@@ -26,13 +28,19 @@ from ..servo.episodes import (
     Episode,
     EpisodeError,
     check_joints,
-    episodes_to_json,
     load_episodes,
     resolve_episodes_path,
 )
-from ..servo.loop import DEFAULT_LOOP, LoopConfig, PredictedMasks, run_episode
-from ..sim.assets import AssetError, available_objects, load_objects, resolve_asset_root
-from ..sim.robot import PandaKinematics, PandaScene, RobotSceneConfig
+from ..servo.loop import DEFAULT_LOOP, EpisodeResult, LoopConfig, PredictedMasks, run_episode
+from ..sim.assets import (
+    AssetError,
+    ObjectAsset,
+    available_objects,
+    load_objects,
+    resolve_asset_root,
+)
+from ..sim.kinematics import PandaKinematics
+from ..sim.robot import PandaScene, RobotSceneConfig
 from .reports.servo import append_result, read_results, save_strip, write_reports
 
 IDENTITY_FILE = "identity.json"
@@ -91,12 +99,6 @@ def check_identity(out: Path, identity: dict) -> None:
             )
 
 
-def save_episodes(path: Path, episodes: list[Episode], scene: RobotSceneConfig) -> None:
-    """Write an episodes file (``servo.episodes.load_episodes`` reads it)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(episodes_to_json(episodes, scene), indent=1))
-
-
 def run_benchmark(
     controller_kind: str,
     episodes_file: str | Path,
@@ -130,17 +132,12 @@ def run_benchmark(
     predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
     check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)
-    try:
-        known = available_objects(resolve_asset_root(asset_root))
-    except AssetError:
-        known = None  # only mesh paths can be served; load_objects says what is missing
-    episodes, scene_config = load_episodes(source, known, objects)
+    episodes, scene_config = load_episodes(source, known_objects(asset_root), objects)
     scene_config = scene_config.with_image_size(wrist_image_size)
-    K = scene_config.K.numpy()
     controller = make_controller(
         controller_kind,
         checkpoint,
-        K,
+        scene_config.K.numpy(),
         fine,
         handover_deg,
         handover_m,
@@ -152,36 +149,15 @@ def run_benchmark(
     if isinstance(learned, LearnedController):
         learned.check_camera(scene_config.fov_deg)
     if predicted is not None:
-        if isinstance(learned, LearnedController) and learned.objects:
-            predicted.predictor.check_objects(learned.objects, f"the objects of {checkpoint}")
-        predicted.predictor.check_objects(
-            sorted({e.object_id for e in episodes}), f"the objects of {source.name}"
-        )
-    identity = {
-        "controller": controller.name,
-        "checkpoint": None if checkpoint is None else str(checkpoint),
-        "checkpoint_sha256": None if checkpoint is None else sha256_of(Path(checkpoint)),
-        "episodes": str(source),
-        "episodes_sha256": sha256_of(source),
-        "camera": asdict(scene_config),
-        "loop": asdict(loop),
-        "fine": fine if isinstance(controller, HybridController) else None,
-        "handover": [handover_deg, handover_m]
-        if isinstance(controller, HybridController)
-        else None,
-    }
+        check_segmenter_objects(predicted, learned, checkpoint, episodes, source)
+    identity = run_identity(
+        controller, checkpoint, source, scene_config, loop, fine, (handover_deg, handover_m)
+    )
     if isinstance(learned, LearnedController):  # (folders from before the option: no such key)
-        identity["match_light"] = match_light
-        if rolls != 1:  # (the default's folders, from before the option too, record none)
-            identity["rolls"] = rolls
-        if min_visible != MIN_VISIBLE_SHARE:  # likewise
-            identity["min_visible"] = min_visible
+        identity |= learned_stage_identity(match_light, rolls, min_visible)
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
-        identity |= {
-            "masks": predicted.source,
-            "segmenter": str(segmenter),
-            "segmenter_sha256": sha256_of(Path(segmenter)),
-        }
+        identity |= {"masks": predicted.source, "segmenter": str(segmenter)}
+        identity["segmenter_sha256"] = sha256_of(Path(segmenter))
     kinematics = PandaKinematics()
     check_joints(episodes, kinematics)
     with exclusive_lock(out / LOCK_FILE, f"the servo folder {out}"):
@@ -190,21 +166,105 @@ def run_benchmark(
         assets = dict(zip(object_ids, load_objects(object_ids, asset_root), strict=True))
         csv_path = out / "episodes.csv"
         done = {row["episode_id"] for row in read_results(csv_path, repair=True)}
-        scenes: dict[str, PandaScene] = {}
         todo = [e for e in episodes if e.id not in done]
-        ids = {o: [e.id for e in episodes if e.object_id == o] for o in object_ids}
-        stripped = {i for first in ids.values() for i in first[:strips]}  # each object's first
         bar = tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True)
-        for episode in bar:
-            asset = assets[episode.object_id]
-            scene = scenes.setdefault(
-                episode.object_id, PandaScene(asset, scene_config, asset_root=asset_root)
-            )
-            result = run_episode(episode, asset, scene, kinematics, controller, loop, predicted)
+        stripped = first_of_each_object(episodes, strips)
+        for episode, result in run_episodes(
+            bar, assets, scene_config, kinematics, controller, loop, predicted, asset_root
+        ):
             append_result(csv_path, result)
             if episode.id in stripped:
                 save_strip(out / "trajectories" / f"episode_{episode.id:03d}.png", result)
         return write_reports(out, read_results(csv_path), controller.name)
 
 
-__all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark", "save_episodes"]
+def known_objects(asset_root: str | None) -> list[str] | None:
+    """The asset root's object ids; ``None`` without one (only mesh paths can be served then,
+    and ``load_objects`` says what is missing)."""
+    try:
+        return available_objects(resolve_asset_root(asset_root))
+    except AssetError:
+        return None
+
+
+def run_identity(
+    controller: Controller,
+    checkpoint: str | Path | None,
+    source: Path,
+    scene_config: RobotSceneConfig,
+    loop: LoopConfig,
+    fine: str,
+    handover: tuple[float, float],
+) -> dict:
+    """What makes a run folder's rows comparable (``identity.json``): the controller and its
+    checkpoint, the episodes file, the camera, the loop and a hybrid's fine stage."""
+    hybrid = isinstance(controller, HybridController)
+    return {
+        "controller": controller.name,
+        "checkpoint": None if checkpoint is None else str(checkpoint),
+        "checkpoint_sha256": None if checkpoint is None else sha256_of(Path(checkpoint)),
+        "episodes": str(source),
+        "episodes_sha256": sha256_of(source),
+        "camera": asdict(scene_config),
+        "loop": asdict(loop),
+        "fine": fine if hybrid else None,
+        "handover": list(handover) if hybrid else None,
+    }
+
+
+def learned_stage_identity(match_light: bool, rolls: int, min_visible: float) -> dict:
+    """A learned stage's options in ``identity.json``: ``match_light`` always, ``rolls`` and
+    ``min_visible`` where not the default (the folders from before those options record none)."""
+    identity: dict = {"match_light": match_light}
+    if rolls != 1:
+        identity["rolls"] = rolls
+    if min_visible != MIN_VISIBLE_SHARE:
+        identity["min_visible"] = min_visible
+    return identity
+
+
+def check_segmenter_objects(
+    predicted: PredictedMasks,
+    learned: Controller,
+    checkpoint: str | Path | None,
+    episodes: list[Episode],
+    source: Path,
+) -> None:
+    """The segmenter knows the learned stage's objects and every episode's object."""
+    if isinstance(learned, LearnedController) and learned.objects:
+        predicted.predictor.check_objects(learned.objects, f"the objects of {checkpoint}")
+    predicted.predictor.check_objects(
+        sorted({e.object_id for e in episodes}), f"the objects of {source.name}"
+    )
+
+
+def first_of_each_object(episodes: list[Episode], count: int) -> set[int]:
+    """The ids of each object's first ``count`` episodes (in file order)."""
+    ids: dict[str, list[int]] = {}
+    for episode in episodes:
+        ids.setdefault(episode.object_id, []).append(episode.id)
+    return {i for first in ids.values() for i in first[:count]}
+
+
+def run_episodes(
+    episodes: Iterable[Episode],
+    assets: dict[str, ObjectAsset],
+    scene_config: RobotSceneConfig,
+    kinematics: PandaKinematics,
+    controller: Controller,
+    loop: LoopConfig,
+    masks: PredictedMasks | None,
+    asset_root: str | None,
+) -> Iterator[tuple[Episode, EpisodeResult]]:
+    """Each episode and its result (``assets``: by object id), one SAPIEN scene per object,
+    built on its first episode (``asset_root``: where the distractors' meshes are)."""
+    scenes: dict[str, PandaScene] = {}
+    for episode in episodes:
+        asset = assets[episode.object_id]
+        scene = scenes.setdefault(
+            episode.object_id, PandaScene(asset, scene_config, asset_root=asset_root)
+        )
+        yield episode, run_episode(episode, asset, scene, kinematics, controller, loop, masks)
+
+
+__all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark"]

@@ -403,3 +403,41 @@ def _run_points(
             pool.shutdown(cancel_futures=True)
             raise
     return list(rows.values())
+
+
+def run_sweep_command(
+    definition: Sweep,
+    out: Path,
+    jobs: int = 1,
+    dry_run: bool = False,
+    wandb_export: Path | None = None,
+) -> None:
+    """The ``sweep`` tool: run ``definition``'s grid into ``out`` with ``jobs`` fits at a time,
+    or only check and print it (``dry_run``), or write it as a wandb sweep (``wandb_export``)."""
+    if jobs < 1:
+        raise SweepError(f"--jobs={jobs} must be >= 1")
+    if wandb_export:
+        check_command_lines(definition, out)
+        wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
+        print(
+            f"wrote {wandb_export}; start it with `wandb sweep {wandb_export}` and "
+            "run `wandb agent <sweep id>` from the repository root of each machine"
+        )
+        return
+    if dry_run:
+        check_command_lines(definition, out)
+        for point in definition.points():
+            print(f"{point.name}: fit {' '.join(definition.fit_args(point))}")
+        return
+
+    def report(row: dict) -> None:
+        median = row.get("rot_err_median", float("nan"))
+        print(f"[{row['status']}] {row['point']} val median {median:.1f} deg {row['error']}")
+
+    rows = run_sweep(definition, out, jobs, on_point=report)
+    failed = [row["point"] for row in rows if row["status"] != "finished"]
+    print(f"index: {out / definition.name}/index.csv ({len(rows) - len(failed)} finished)")
+    if failed:
+        raise SystemExit(
+            f"not finished: {', '.join(failed)} (run the same command again to resume)"
+        )

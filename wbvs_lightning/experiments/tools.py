@@ -1,45 +1,35 @@
-"""The project's tools, one function each: ``python -m wbvs_lightning <tool>`` builds its options
-from the function's signature and docstring (jsonargparse), so every default is set here once,
-and every tool takes ``--config <yaml>`` and ``--print_config``. A tool prints what it made."""
+"""The project's tools, one function each: ``python -m wbvs_lightning <tool>`` (``cli.TOOLS``)
+builds its options from the function's signature and docstring (jsonargparse), so every default
+is set here once, and every tool takes ``--config <yaml>`` and ``--print_config``. A tool reads
+its options, calls what it drives (a benchmark, a report, the servo loop, the episode maker)
+and prints what it made; the work itself lives with what it drives."""
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
 import torch
-import yaml
 
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
 from ..files import check_writable
 from ..masks import MaskPredictor
 from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M, MIN_VISIBLE_SHARE
-from ..servo.episodes import (
-    CANDIDATES,
-    CNS_POSITION,
-    check_generation,
-    default_baseline,
-    generate_episodes,
-    load_episodes,
-    perturb_episodes,
-)
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
-from ..sim.assets import available_objects, is_mesh_path, load_objects, resolve_asset_root
+from ..servo.making import CANDIDATES, make_episodes_file
 from ..sim.clutter import ClutterConfig
-from ..sim.robot import PandaKinematics, RobotSceneConfig
-from ..sim.world import DEFAULT_RANGES
+from ..sim.draw import DEFAULT_RANGES
 from . import bench_data as data_benchmark
+from . import bench_elevation as elevation_benchmark
 from . import bench_estimate as estimate_benchmark
 from . import bench_segment as segment_benchmark
-from .bench_train import compare_variants, measure_training_throughput
-from .lightning import lightning_cli
+from .bench_train import compare_variants, measure_fit
 from .preview import save_contact_sheet
 from .reports import copy_sweep_index, markdown_table, sweep_table
 from .reports.servo import compare_runs
 from .reports.training import training_summary, write_summary
-from .servo_run import default_out, run_benchmark, save_episodes
-from .sweep import SweepError, check_command_lines, load_sweep, run_sweep, wandb_definition
+from .servo_run import default_out, run_benchmark
+from .sweep import load_sweep, run_sweep_command
 
 
 def preview(
@@ -134,20 +124,9 @@ def bench_train(
     if variants is not None:
         print(compare_variants(variants, fit_args, steps))
         return
-    if threads is not None:
-        torch.set_num_threads(threads)
-    if interop_threads is not None:
-        torch.set_num_interop_threads(interop_threads)
-    cli = lightning_cli(fit_args, run=False)
-    rates = measure_training_throughput(cli.model, cli.datamodule, steps)
-    data = cli.datamodule
-    rates |= {"image_size": data.image_size, "batch": data.batch_size}
-    rates |= {
-        "threads": torch.get_num_threads(),
-        "interop_threads": torch.get_num_interop_threads(),
-    }
+    rates = measure_fit(fit_args, steps, threads, interop_threads)
     print(
-        f"device={rates['device']} image_size={data.image_size} batch={data.batch_size} "
+        f"device={rates['device']} image_size={rates['image_size']} batch={rates['batch']} "
         f"threads={rates['threads']}/{rates['interop_threads']}"
     )
     for key in ("data_only", "model_only", "end_to_end"):
@@ -179,13 +158,8 @@ def bench_segment(
         raise ValueError(f"--images={images} must be at least 1")
     predictor = MaskPredictor.load(segmenter)
     figures = segment_benchmark.measure(predictor, images, seed, clutter, asset_root)
-    rows = [
-        {"object": name, "IoU": iou, "found nowhere": figures["missed"][name]}
-        for name, iou in figures["iou"].items()
-    ]
-    rows.append({"object": "mean", "IoU": figures["miou"], "found nowhere": float("nan")})
     formats = {"IoU": "{:.3f}", "found nowhere": "{:.2f}"}
-    print(markdown_table(pd.DataFrame(rows), formats, index=False))
+    print(markdown_table(segment_benchmark.per_object(figures), formats, index=False))
     print(
         f"{images} images at {clutter.image_size} px: {figures['ms_per_mask']:.1f} ms per mask "
         f"(median; mean {figures['ms_per_mask_mean']:.1f}), {torch.get_num_threads()} threads"
@@ -219,9 +193,47 @@ def bench_estimate(
     errors = estimate_benchmark.first_step_errors(ckpt, list(episodes), list(rolls), asset_root)
     formats = {"median deg": "{:.1f}", "< 10 deg": "{:.2f}", "< 20 deg": "{:.2f}"}
     print(markdown_table(estimate_benchmark.summary(errors), formats, index=False))
+    save_table(errors, out)
+
+
+def bench_elevation(
+    *,
+    ckpt: str,
+    objects: list[str] = DEFAULT_OBJECTS,
+    bands_deg: tuple[tuple[float, float], ...] = elevation_benchmark.BANDS_DEG,
+    pairs: int = 30,
+    image_size: int = 384,
+    seed: int = 0,
+    asset_root: str | None = None,
+    out: Path | None = None,
+) -> None:
+    """Print the learned stage's median one-shot rotation error per object and camera
+    elevation band (pairs of the object alone, 15-35 deg apart in azimuth, any roll).
+
+    Args:
+        ckpt: checkpoint of an ours fit run.
+        objects: YCB ids or mesh files.
+        bands_deg: elevation bands (low, high), degrees above the table; both cameras of a
+            pair lie in one band.
+        pairs: pairs per object and band.
+        image_size: px of the renders (the servo camera's field of view, 45 deg).
+        seed: the pairs' seed.
+        asset_root: folder of the YCB meshes.
+        out: also write every pair's error there as CSV.
+    """
+    errors = elevation_benchmark.elevation_errors(
+        ckpt, objects, tuple(tuple(band) for band in bands_deg), pairs, image_size, seed, asset_root
+    )
+    table = elevation_benchmark.median_table(errors)
+    print(markdown_table(table, {band: "{:.1f}" for band in table.columns}))
+    save_table(errors, out)
+
+
+def save_table(frame: pd.DataFrame, out: Path | None) -> None:
+    """Write ``frame`` as CSV to ``out`` (``--out``), if one was given."""
     if out is not None:
         check_writable(out.parent, "--out")
-        errors.to_csv(out, index=False)
+        frame.to_csv(out, index=False)
         print(f"wrote {out}")
 
 
@@ -344,50 +356,21 @@ def make_episodes(
         asset_root: folder of the YCB meshes (distractors are drawn from all of it).
     """
     kinds = tuple(kind for entry in perturb for kind in entry.split(",") if kind)
-    baseline_deg = tuple(baseline_deg or default_baseline(protocol))
-    check_generation(per_object, baseline_deg, candidates, protocol, kinds)
-    ranges = replace(DEFAULT_RANGES, distractors=tuple(distractors))
-    if out.is_dir():
-        raise FileExistsError(f"--out={out} is a directory: name the episodes file to write")
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
-    check_writable(out.parent, "--out's folder")
-    pool = []
-    if kinds:
-        pool = load_objects(available_objects(resolve_asset_root(asset_root)), asset_root)
-        if "distractors" in kinds and ranges.distractors[1] > len(pool) - 1:
-            raise ValueError(
-                f"--distractors {ranges.distractors[0]} {ranges.distractors[1]}: the asset "
-                f"root holds {len(pool)} objects, so an episode can have {len(pool) - 1} "
-                "distractors at most"
-            )
-    if base is not None:
-        made, scene = load_episodes(base, None)
-        if any(e.perturbation is not None for e in made):
-            raise ValueError(f"--base={base} is perturbed already: name an unperturbed file")
-        objects = sorted({e.object_id for e in made})
-        assets = load_objects(objects, asset_root)
-    else:
-        objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects]
-        assets = load_objects(objects, asset_root)
-        position = CNS_POSITION if protocol == "cns" else RobotSceneConfig.object_position
-        scene = RobotSceneConfig(object_position=position)
-        made = generate_episodes(
-            objects,
-            {object_id: asset.center for object_id, asset in zip(objects, assets, strict=True)},
-            per_object,
-            scene,
-            PandaKinematics(),
-            seed,
-            baseline_deg=baseline_deg,
-            candidates=candidates,
-            protocol=protocol,
-        )
-    if kinds:
-        by_id = {asset.object_id: asset for asset in [*assets, *pool]}
-        made = perturb_episodes(made, kinds, by_id, pool, scene, seed, ranges, asset_root)
-    save_episodes(out, made, scene)
-    print(f"wrote {len(made)} episodes to {out}")
+    made = make_episodes_file(
+        out,
+        objects=objects,
+        per_object=per_object,
+        seed=seed,
+        protocol=protocol,
+        baseline_deg=baseline_deg,
+        kinds=kinds,
+        distractors=distractors,
+        candidates=candidates,
+        base=base,
+        overwrite=overwrite,
+        asset_root=asset_root,
+    )
+    print(f"wrote {made} episodes to {out}")
 
 
 def export_views(
@@ -451,34 +434,7 @@ def sweep(
         dry_run: check and print, run nothing.
         wandb_export: write a wandb sweep YAML, run nothing.
     """
-    definition = load_sweep(file, add_config, set)
-    if jobs < 1:
-        raise SweepError(f"--jobs={jobs} must be >= 1")
-    if wandb_export:
-        check_command_lines(definition, out)
-        wandb_export.write_text(yaml.safe_dump(wandb_definition(definition)))
-        print(
-            f"wrote {wandb_export}; start it with `wandb sweep {wandb_export}` and "
-            "run `wandb agent <sweep id>` from the repository root of each machine"
-        )
-        return
-    if dry_run:
-        check_command_lines(definition, out)
-        for point in definition.points():
-            print(f"{point.name}: fit {' '.join(definition.fit_args(point))}")
-        return
-
-    def report(row: dict) -> None:
-        median = row.get("rot_err_median", float("nan"))
-        print(f"[{row['status']}] {row['point']} val median {median:.1f} deg {row['error']}")
-
-    rows = run_sweep(definition, out, jobs, on_point=report)
-    failed = [row["point"] for row in rows if row["status"] != "finished"]
-    print(f"index: {out / definition.name}/index.csv ({len(rows) - len(failed)} finished)")
-    if failed:
-        raise SystemExit(
-            f"not finished: {', '.join(failed)} (run the same command again to resume)"
-        )
+    run_sweep_command(load_sweep(file, add_config, set), out, jobs, dry_run, wandb_export)
 
 
 def report_sweep(sweeps: list[Path], out: Path = Path("results/ablations")) -> None:
@@ -491,21 +447,3 @@ def report_sweep(sweeps: list[Path], out: Path = Path("results/ablations")) -> N
     for folder in sweeps:
         copied = copy_sweep_index(folder, out)
         print(f"## {folder.name} ({copied})\n\n{markdown_table(sweep_table(copied))}")
-
-
-# command name -> tool; ``python -m wbvs_lightning <name> --help`` shows its options
-TOOLS = {
-    "preview": preview,
-    "bench-data": bench_data,
-    "bench-bank": bench_bank,
-    "bench-train": bench_train,
-    "bench-segment": bench_segment,
-    "bench-estimate": bench_estimate,
-    "report-training": report_training,
-    "servo": servo,
-    "make-episodes": make_episodes,
-    "export-views": export_views,
-    "report-servo": report_servo,
-    "sweep": sweep,
-    "report-sweep": report_sweep,
-}

@@ -1,5 +1,6 @@
-"""Pure, batched torch geometry. Frames and conventions: ``docs/conventions.md``; each module's
-docstring restates the ones it uses. Imports nothing else of the package."""
+"""Pure geometry: batched torch, and numpy for depth images (``depth``). Frames and
+conventions: ``docs/conventions.md``; each module's docstring restates the ones it uses. Imports
+nothing else of the package."""
 
 from .camera import (
     camera_points_to_pixels,
@@ -18,6 +19,16 @@ from .centering import (
     masks_to_centering,
     rays_to_centering_rotation,
     warp_images,
+)
+from .depth import (
+    depth_interior,
+    depth_to_normals,
+    depth_to_points,
+    depth_to_surface_samples,
+    pixels_to_points,
+    points_to_interaction,
+    points_to_pixels,
+    points_to_twist_jacobian,
 )
 from .poses import (
     points_to_rigid_transform,
@@ -63,6 +74,10 @@ __all__ = [
     "centering_to_homography",
     "centred_pose_to_transform",
     "centred_camera_pose",
+    "depth_interior",
+    "depth_to_normals",
+    "depth_to_points",
+    "depth_to_surface_samples",
     "geodesic_angle",
     "homography_apply",
     "homography_to_grid",
@@ -73,7 +88,11 @@ __all__ = [
     "matrix_to_nearest_rotation",
     "matrix_to_quaternion",
     "matrix_to_rotation_6d",
+    "pixels_to_points",
     "pixels_to_rays",
+    "points_to_interaction",
+    "points_to_pixels",
+    "points_to_twist_jacobian",
     "points_to_rigid_transform",
     "pose7_to_transform",
     "poses_to_relative",

@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..estimator import PoseEstimator, light_medians, match_light_medians
+from ..estimator import PoseEstimator
 from ..models import AbsolutePoseModule, EquivariantModule, RPRModule
 from ..recipe import PairConfig, RenderConfig, View
 from ..runs import load_run
+from ..views import light_medians, match_light_medians
 from .fine import (
     FINE_STAGES,
     FeatureStage,

@@ -11,7 +11,8 @@ from ..geometry import transform_interpolate, transform_interpolate_geodesic, tr
 from ..masks import MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
-from ..sim.robot import PandaKinematics, PandaScene
+from ..sim.kinematics import PandaKinematics
+from ..sim.robot import PandaScene
 from .controllers import Command, Controller
 from .episodes import Episode
 from .metrics import add_metric, add_s_metric, pose_errors, strict_success
@@ -215,163 +216,216 @@ def reach(
     return (nearest, progress) if progress >= min_progress else None
 
 
+@dataclass
+class StepTimes:
+    """Seconds spent, summed over an episode's steps, in each part of the loop."""
+
+    render: float = 0.0  # the renders after each move
+    estimate: float = 0.0  # the controller's calls
+    coarse: float = 0.0  # the part of ``estimate`` on coarse steps
+    ik: float = 0.0  # the IK solves (back-offs included)
+    segment: float = 0.0  # the current images' segmentation
+
+
+class EpisodeRun:
+    """One episode's state, from its start joints. Each ``step`` reads in order: the controller
+    decides on the current look, the arm moves (or holds, or returns), the loop looks again and
+    records the step. The episode's perturbation is staged in ``scene`` (current image ``k``
+    rendered as step ``k``) and its intrinsics error given to the controller, which otherwise
+    gets the camera's ``K``. With ``masks``, the controller sees the segmenter's masks instead
+    of the simulator's."""
+
+    def __init__(
+        self,
+        episode: Episode,
+        asset: ObjectAsset,
+        scene: PandaScene,
+        kinematics: PandaKinematics,
+        controller: Controller,
+        config: LoopConfig = DEFAULT_LOOP,
+        masks: PredictedMasks | None = None,
+    ) -> None:
+        self.episode, self.asset, self.scene, self.kinematics = episode, asset, scene, kinematics
+        self.controller, self.config, self.masks = controller, config, masks
+        scene.stage(episode.perturbation)
+        K = scene.config.K.double().numpy()
+        intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
+        controller.set_intrinsics(
+            K if intrinsics is None else intrinsics.apply(K, scene.config.image_size)
+        )
+        self.times = StepTimes()
+        controller.reset()
+        self.target = self._segmented(scene.render(np.asarray(episode.q_target)), target=True)
+        self.q = np.asarray(episode.q_start, dtype=np.float64)
+        self.current = self._segmented(scene.render(self.q, 0, self._look_size()))
+        self.points = transform_points(
+            torch.from_numpy(scene.T_world_object), torch.from_numpy(asset.points)
+        )
+        self.goal = torch.from_numpy(self.target.T_world_cam)[None]
+        self.views, self.step_adds = [self.target, self.current], [self._add(self.current)]
+        self.stages, self.backoffs, self.held = "", 0, 0
+        self.moved_from: np.ndarray | None = None  # the joints the last move started from
+        self.returned = 0  # returns in a row
+        self._last_estimate = 0.0  # seconds of the last decision
+
+    def _segmented(self, view: View, target: bool = False) -> View:
+        if self.masks is None or (target and self.masks.keep_target):
+            return view
+        return self.masks.apply(view, self.episode.object_id)
+
+    def _look_size(self) -> int | None:
+        size = self.controller.look_size() if self.config.reduced_looks else None
+        return size if size is not None and size < self.scene.config.image_size else None
+
+    def _add(self, view: View) -> float:
+        return float(
+            add_metric(torch.from_numpy(view.T_world_cam)[None], self.goal, self.points)[0]
+        )
+
+    def step(self) -> str | None:
+        """One step; the episode's final status if it ends here, else ``None``."""
+        command = self._decide()
+        if command is None:
+            return self._stand()
+        return self._move(command)
+
+    def _decide(self) -> Command | None:
+        started = time.perf_counter()
+        command = self.controller.command(self.current, self.target)
+        self._last_estimate = time.perf_counter() - started
+        self.times.estimate += self._last_estimate
+        return command
+
+    def _stand(self) -> str | None:
+        """No command: undo a move that lost the object, else hold still and look again."""
+        if self.moved_from is not None and self.returned < self.config.returns:
+            self.q, self.moved_from, self.returned = self.moved_from, None, self.returned + 1
+            self.controller.returned()
+            self._look("R")
+            return None
+        self.moved_from = None
+        self.held += 1
+        if self.held > self.config.hold_steps:
+            return "lost_object"
+        self._look("H")
+        return None
+
+    def _move(self, command: Command) -> str | None:
+        """Reach for the command (the controller's fallback if it is unreachable), look, and
+        whether the move ends the episode."""
+        self.held = 0
+        if not self.stages.endswith("R"):
+            self.returned = 0  # the last move kept the object in view: a full move again
+        if command.stage == "coarse":
+            self.times.coarse += self._last_estimate
+        reached = self._solve(command)
+        if reached is None:
+            started = time.perf_counter()
+            fallback = self.controller.unreachable(self.current, self.target)
+            self.times.estimate += time.perf_counter() - started
+            if fallback is not None:
+                command, reached = fallback, self._solve(fallback)
+        if reached is None:
+            self.stages += _stage_letter(command)
+            return "ik_failed"
+        rotation, translation = pose_errors(
+            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
+            torch.from_numpy(np.asarray(self.current.T_world_cam, np.float64))[None],
+        )
+        self.moved_from = self.q
+        self.q, fraction = reached
+        self.backoffs += fraction < 1
+        self._look(_stage_letter(command))
+        small = (
+            float(translation[0]) < self.config.stop_translation_m
+            and math.degrees(float(rotation[0])) < self.config.stop_rotation_deg
+        )
+        return "converged" if command.final and small and fraction == 1 else None
+
+    def _solve(self, command: Command) -> tuple[np.ndarray, float] | None:
+        started = time.perf_counter()
+        desired = self.config.scaled(self.current, command)
+        if self.returned:  # each return halves the move
+            desired = transform_interpolate(
+                torch.from_numpy(np.asarray(self.current.T_world_cam, np.float64)),
+                torch.from_numpy(desired),
+                torch.tensor(0.5**self.returned, dtype=torch.float64),
+            ).numpy()
+        found = reach(
+            self.kinematics,
+            self.current.T_world_cam,
+            desired,
+            self.q,
+            self.config.backoff,
+            self.config.min_progress,
+        )
+        self.times.ik += time.perf_counter() - started
+        return found
+
+    def _look(self, letter: str) -> None:
+        """Record the step as ``letter`` and take the next current image at ``q``."""
+        self.stages += letter
+        started = time.perf_counter()
+        view = self.scene.render(self.q, len(self.views) - 1, self._look_size())
+        self.times.render += time.perf_counter() - started
+        started = time.perf_counter()
+        view = self._segmented(view)
+        self.times.segment += time.perf_counter() - started
+        self.views.append(view)
+        self.step_adds.append(self._add(view))
+        self.current = view
+
+    def result(self, status: str) -> EpisodeResult:
+        """The episode as it ended with ``status``."""
+        final = torch.from_numpy(self.current.T_world_cam)[None]
+        rotation, translation = pose_errors(final, self.goal)
+        start = torch.from_numpy(self.views[1].T_world_cam)[None]
+        T_world_object = self.scene.T_world_object
+        centre = T_world_object[:3, :3] @ self.asset.center + T_world_object[:3, 3]
+        return EpisodeResult(
+            episode_id=self.episode.id,
+            object_id=self.episode.object_id,
+            controller=self.controller.name,
+            status=status,
+            steps=len(self.stages),
+            add=self.step_adds[-1],
+            add_s=float(add_s_metric(final, self.goal, self.points)[0]),
+            rotation_error_deg=math.degrees(float(rotation[0])),
+            translation_error_m=float(translation[0]),
+            baseline_deg=self.episode.baseline_deg,
+            perturbations=self.episode.kinds,
+            start_add=self.step_adds[0],
+            start_translation_m=float(pose_errors(start, self.goal)[1][0]),
+            target_distance_m=float(np.linalg.norm(self.target.T_world_cam[:3, 3] - centre)),
+            stages=self.stages,
+            backoffs=int(self.backoffs),
+            render_ms=1000 * self.times.render,
+            estimate_ms=1000 * self.times.estimate,
+            coarse_estimate_ms=1000 * self.times.coarse,
+            ik_ms=1000 * self.times.ik,
+            segment_ms=1000 * self.times.segment,
+            views=self.views,
+            step_adds=self.step_adds,
+        )
+
+
+def _stage_letter(command: Command) -> str:
+    return "F" if command.stage == "fine" else "C"
+
+
 def run_episode(
     episode: Episode,
     asset: ObjectAsset,
     scene: PandaScene,
     kinematics: PandaKinematics,
     controller: Controller,
-    config: LoopConfig = LoopConfig(),
+    config: LoopConfig = DEFAULT_LOOP,
     masks: PredictedMasks | None = None,
 ) -> EpisodeResult:
-    """Run one episode from its start joints; stops on a small final move, a lost object, an
-    unreachable move (even backed off) or after ``config.max_steps`` steps. The episode's
-    perturbation is staged in ``scene`` (current image ``k`` rendered as step ``k``) and its
-    intrinsics error given to the controller, which otherwise gets the camera's ``K``. With
-    ``masks``, the controller sees the segmenter's masks instead of the simulator's."""
-    scene.stage(episode.perturbation)
-    K = scene.config.K.double().numpy()
-    intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
-    controller.set_intrinsics(
-        K if intrinsics is None else intrinsics.apply(K, scene.config.image_size)
-    )
-    timing = {"render": 0.0, "estimate": 0.0, "coarse": 0.0, "ik": 0.0, "segment": 0.0}
-
-    def segmented(view: View, target: bool = False) -> View:
-        if masks is None or (target and masks.keep_target):
-            return view
-        return masks.apply(view, episode.object_id)
-
-    def look_size() -> int | None:
-        size = controller.look_size() if config.reduced_looks else None
-        return size if size is not None and size < scene.config.image_size else None
-
-    controller.reset()
-    target = segmented(scene.render(np.asarray(episode.q_target)), target=True)
-    q = np.asarray(episode.q_start, dtype=np.float64)
-    current = segmented(scene.render(q, 0, look_size()))
-    points = transform_points(
-        torch.from_numpy(scene.T_world_object), torch.from_numpy(asset.points)
-    )
-    goal = torch.from_numpy(target.T_world_cam)[None]
-
-    def add_of(view: View) -> float:
-        return float(add_metric(torch.from_numpy(view.T_world_cam)[None], goal, points)[0])
-
-    def solve(command: Command) -> tuple[np.ndarray, float] | None:
-        started = time.perf_counter()
-        desired = config.scaled(current, command)
-        if returned:  # each return halves the move
-            desired = transform_interpolate(
-                torch.from_numpy(np.asarray(current.T_world_cam, np.float64)),
-                torch.from_numpy(desired),
-                torch.tensor(0.5**returned, dtype=torch.float64),
-            ).numpy()
-        found = reach(
-            kinematics,
-            current.T_world_cam,
-            desired,
-            q,
-            config.backoff,
-            config.min_progress,
-        )
-        timing["ik"] += time.perf_counter() - started
-        return found
-
-    views, step_adds = [target, current], [add_of(current)]
-    status, stages, backoffs, held = "max_steps", "", 0, 0
-    moved_from, returned = None, 0  # the joints the last move started from; returns in a row
-
-    def look() -> View:
-        started = time.perf_counter()
-        view = scene.render(q, len(views) - 1, look_size())
-        timing["render"] += time.perf_counter() - started
-        started = time.perf_counter()
-        view = segmented(view)
-        timing["segment"] += time.perf_counter() - started
-        views.append(view)
-        step_adds.append(add_of(view))
-        return view
-
+    """Run one episode (``EpisodeRun``); it stops on a small final move, a lost object, an
+    unreachable move (even backed off) or after ``config.max_steps`` steps."""
+    run = EpisodeRun(episode, asset, scene, kinematics, controller, config, masks)
     for _ in range(config.max_steps):
-        started = time.perf_counter()
-        command = controller.command(current, target)
-        elapsed = time.perf_counter() - started
-        timing["estimate"] += elapsed
-        if command is None and moved_from is not None and returned < config.returns:
-            q, moved_from, returned = moved_from, None, returned + 1
-            controller.returned()
-            stages += "R"
-            current = look()
-            continue
-        if command is None:
-            moved_from = None
-            held += 1
-            if held > config.hold_steps:
-                status = "lost_object"
-                break
-            stages += "H"
-            current = look()
-            continue
-        held = 0
-        if not stages.endswith("R"):
-            returned = 0  # the last move kept the object in view: a full move again
-        stages += "F" if command.stage == "fine" else "C"
-        timing["coarse"] += elapsed if command.stage == "coarse" else 0.0
-        reached = solve(command)
-        if reached is None:
-            started = time.perf_counter()
-            command = controller.unreachable(current, target)
-            timing["estimate"] += time.perf_counter() - started
-            if command is not None:
-                stages = stages[:-1] + ("F" if command.stage == "fine" else "C")
-                reached = solve(command)
-        if reached is None:
-            status = "ik_failed"
-            break
-        rotation, translation = pose_errors(
-            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
-            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
-        )
-        moved_from = q
-        q, fraction = reached
-        backoffs += fraction < 1
-        current = look()
-        small = (
-            float(translation[0]) < config.stop_translation_m
-            and math.degrees(float(rotation[0])) < config.stop_rotation_deg
-        )
-        if command.final and small and fraction == 1:
-            status = "converged"
-            break
-    else:
-        status = "lost_object" if held else status
-    final = torch.from_numpy(current.T_world_cam)[None]
-    rotation, translation = pose_errors(final, goal)
-    start = torch.from_numpy(views[1].T_world_cam)[None]
-    centre = scene.T_world_object[:3, :3] @ asset.center + scene.T_world_object[:3, 3]
-    return EpisodeResult(
-        episode_id=episode.id,
-        object_id=episode.object_id,
-        controller=controller.name,
-        status=status,
-        steps=len(stages),
-        add=step_adds[-1],
-        add_s=float(add_s_metric(final, goal, points)[0]),
-        rotation_error_deg=math.degrees(float(rotation[0])),
-        translation_error_m=float(translation[0]),
-        baseline_deg=episode.baseline_deg,
-        perturbations=episode.kinds,
-        start_add=step_adds[0],
-        start_translation_m=float(pose_errors(start, goal)[1][0]),
-        target_distance_m=float(np.linalg.norm(target.T_world_cam[:3, 3] - centre)),
-        stages=stages,
-        backoffs=int(backoffs),
-        render_ms=1000 * timing["render"],
-        estimate_ms=1000 * timing["estimate"],
-        coarse_estimate_ms=1000 * timing["coarse"],
-        ik_ms=1000 * timing["ik"],
-        segment_ms=1000 * timing["segment"],
-        views=views,
-        step_adds=step_adds,
-    )
+        if status := run.step():
+            return run.result(status)
+    return run.result("lost_object" if run.held else "max_steps")

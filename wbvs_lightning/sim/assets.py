@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..recipe import MESH_SUFFIXES, is_mesh_path
+
 ASSET_ENV_VAR = "WBVS_YCB_ROOT"
 MESH_FILE = "textured.obj"
 _REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -60,19 +62,7 @@ class ObjectAsset:
         return _mesh_vertices(self.mesh_path)
 
 
-MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
 SIZE_RANGE_M = (0.01, 1.0)  # bounding-box diagonal of a plausible object, metres
-
-
-def is_mesh_path(object_id: str) -> bool:
-    """Whether an entry of ``data.objects`` names a mesh file rather than a packaged id."""
-    return Path(object_id).suffix.lower() in MESH_SUFFIXES
-
-
-def object_id_of(entry: str) -> str:
-    """The id of a ``data.objects`` entry: a mesh file's stem, a views folder's name, else the
-    packaged id itself."""
-    return Path(entry).stem if is_mesh_path(entry) else Path(entry).name
 
 
 def _has_appearance(mesh) -> bool:

@@ -15,30 +15,25 @@ import numpy as np
 import torch
 
 from ..geometry import intrinsics_from_fov, sample_camera_poses
+from ..perturbations import (
+    SCENE_DIRECTIONAL,
+    SCENE_LIGHT_DIRECTION,
+    SensorNoise,
+    add_rgb_noise,
+    occluder_transform,
+)
 from .assets import ObjectAsset
-from .robot import build_occluder, set_light
-from .scene import (
+from .draw import DrawRanges, draw_distractors, draw_light, draw_noise, draw_occluder
+from .props import (
+    TABLE_COLOR,
+    add_table,
+    build_occluder,
     ensure_render_environment,
     opencv_to_sapien_pose,
     place,
-    random_background,
+    set_light,
 )
-from .world import (
-    SCENE_DIRECTIONAL,
-    SCENE_LIGHT_DIRECTION,
-    TABLE_X,
-    TABLE_Y,
-    DrawRanges,
-    SensorNoise,
-    add_rgb_noise,
-    draw_distractors,
-    draw_light,
-    draw_noise,
-    draw_occluder,
-    occluder_transform,
-)
-
-TABLE_COLOR = (0.55, 0.45, 0.35)  # the servo scene's table
+from .scene import random_background
 
 
 @dataclass(frozen=True)
@@ -120,12 +115,7 @@ class ClutterRenderer:
         self._camera = scene.add_camera(
             "camera", config.image_size, config.image_size, math.radians(config.fov_deg), 0.01, 10
         )
-        builder = scene.create_actor_builder()
-        self._table_material = sapien.render.RenderMaterial(base_color=[*TABLE_COLOR, 1.0])
-        centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, -0.025]
-        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, 0.025]
-        builder.add_box_visual(sapien.Pose(centre), half_size=half, material=self._table_material)
-        self._table = builder.build_kinematic(name="table")
+        self._table, self._table_material = add_table(scene)
         self._entities = []
         for asset in self.pool:
             builder = scene.create_actor_builder()

@@ -1,11 +1,8 @@
 """SAPIEN rendering of one YCB object seen from a camera, with random light, background and
-occluders. The only module (with ``robot.py``) that imports SAPIEN; it converts between SAPIEN's
-camera frame and the package's OpenCV frame in ``opencv_to_sapien_pose`` and
-``sapien_to_opencv_pose`` and nowhere else.
-"""
+occluders: the training renders. The SAPIEN helpers it shares with the servo scene and the
+cluttered renders are in ``props``."""
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,10 +15,13 @@ from ..geometry import (
 )
 from ..recipe import OCCLUDER_SHAPES, RenderConfig, View
 from .assets import ObjectAsset
-
-# Columns: SAPIEN's camera axes (x forward, y left, z up) written in the OpenCV camera frame.
-ROTATION_CV_SAPIEN = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-PARKED = [100.0, 100.0, -100.0]  # where unused objects and occluders wait, out of every view
+from .props import (
+    ensure_render_environment,
+    light_frame,
+    opencv_to_sapien_pose,
+    place,
+    take_picture,
+)
 
 
 @dataclass(frozen=True)
@@ -41,89 +41,6 @@ def _extent(size: float | tuple[float, ...]) -> float:
     if len(size) == 2:  # capsule
         return size[0] + size[1]
     return max(size)
-
-
-def light_frame(direction: np.ndarray) -> np.ndarray:
-    """``(4, 4)`` pose of a directional light entity shining along ``direction`` (SAPIEN's
-    directional light shines along its entity's +x)."""
-    forward = np.asarray(direction, np.float64) / np.linalg.norm(direction)
-    left = np.cross([0.0, 0.0, 1.0], forward)
-    left = left / max(np.linalg.norm(left), 1e-9)
-    up = np.cross(forward, left)
-    matrix = np.eye(4)
-    matrix[:3, :3] = np.stack([forward, left, up], -1)
-    return matrix
-
-
-def opencv_to_sapien_pose(T_world_cam: np.ndarray):
-    """SAPIEN ``Pose`` of a camera entity whose OpenCV pose is the ``(4, 4)`` ``T_world_cam``."""
-    import sapien
-
-    matrix = np.eye(4)
-    matrix[:3, :3] = np.asarray(T_world_cam, dtype=np.float64)[:3, :3] @ ROTATION_CV_SAPIEN
-    matrix[:3, 3] = np.asarray(T_world_cam, dtype=np.float64)[:3, 3]
-    return sapien.Pose(matrix)
-
-
-def sapien_to_opencv_pose(pose) -> np.ndarray:
-    """OpenCV ``T_world_cam`` ``(4, 4)`` float64 of a camera entity's SAPIEN ``Pose``."""
-    matrix = pose.to_transformation_matrix().astype(np.float64)
-    matrix[:3, :3] = matrix[:3, :3] @ ROTATION_CV_SAPIEN.T
-    return matrix
-
-
-def place(entity, pose=None) -> None:
-    """Put a kinematic ``entity`` at the SAPIEN ``pose`` and draw it, or park it (``None``): out
-    of every view and left out of the renders, whose cost otherwise grows with every mesh in
-    the scene, seen or not (the images are the same)."""
-    import sapien
-
-    body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
-    if pose is None:
-        entity.set_pose(sapien.Pose(PARKED))
-        if body.is_enabled:
-            body.disable()
-        return
-    if not body.is_enabled:
-        body.enable()
-    entity.set_pose(pose)
-
-
-def take_picture(camera, object_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Render ``camera``: uint8 RGB, the mask of entity ``object_id``, depth along the optical
-    axis (0 on the background) and the background mask (nothing drawn there)."""
-    camera.take_picture()
-    rgb = np.clip(camera.get_picture("Color")[..., :3] * 255 + 0.5, 0, 255).astype(np.uint8)
-    segmentation = camera.get_picture("Segmentation")[..., 1]
-    background = segmentation == 0
-    depth = np.where(background, 0.0, -camera.get_picture("Position")[..., 2]).astype(np.float32)
-    return rgb, segmentation == object_id, depth, background
-
-
-_RENDER_SYSTEM_KEEPALIVE = []
-
-
-def ensure_render_environment() -> None:
-    """Prepare SAPIEN's Vulkan rendering in this process.
-
-    Vulkan needs an ``XDG_RUNTIME_DIR``: a private one is made when it is unset. SAPIEN frees
-    its device, and with it several seconds of compiled pipelines (lavapipe), when its last
-    scene dies; one render system kept for the process makes later scenes start at once.
-    """
-    if not os.environ.get("XDG_RUNTIME_DIR"):
-        path = f"/tmp/xdg-runtime-{os.getuid()}"
-        os.makedirs(path, mode=0o700, exist_ok=True)
-        os.environ["XDG_RUNTIME_DIR"] = path
-    if not _RENDER_SYSTEM_KEEPALIVE:
-        import sapien
-
-        try:
-            _RENDER_SYSTEM_KEEPALIVE.append(sapien.render.RenderSystem())
-        except RuntimeError as error:
-            raise RuntimeError(
-                f"SAPIEN found no Vulkan device ({error}). Install Mesa's lavapipe >= 23 "
-                "(run scripts/setup.sh) or a GPU Vulkan driver."
-            ) from error
 
 
 class ObjectRenderer:

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ...perturbations import PERTURBATION_KINDS
 from ...servo.loop import EpisodeResult
 from ...servo.metrics import cns_success, pcs, strict_success, vitvs_success
-from ...sim.world import PERTURBATION_KINDS
 from .tables import markdown_table
 
 CSV_FIELDS = [f.name for f in fields(EpisodeResult) if f.name not in ("views", "step_adds")]
