@@ -6,6 +6,7 @@
 ``--config <yaml>``, ``--print_config``; ``--a-b`` is read as ``--a_b``.
 """
 
+import atexit
 import inspect
 import json
 import logging
@@ -191,16 +192,31 @@ def main(argv: list[str] | None = None) -> None:
     try:
         run_command(argv, from_command_line)
     except KeyboardInterrupt:
-        command = argv[0] if argv else ""
-        kept = INTERRUPTED.get(command, "nothing is half-written; rerun the same command")
-        print(f"interrupted: {kept}", file=sys.stderr)
-        sys.exit(130)
+        exit_interrupted(argv[0] if argv else "", from_command_line)
     except Exception as error:
         message = None if debug else user_error_message(error)
         if message is None:
             raise
         print(f"error: {message}", file=sys.stderr)
         sys.exit(2)
+
+
+def exit_interrupted(command: str, from_command_line: bool) -> None:
+    """Exit 130 with one line after Ctrl-C.
+
+    From the command line the process ends without the interpreter's teardown (the exit
+    handlers, wandb's and logging's, still run; every file was closed as the interrupt
+    unwound). The interrupted run's frames still hold its SAPIEN scenes, and SAPIEN's
+    ``Scene.__del__`` crashes when a garbage collection frees them in a cycle's order (a
+    segfault or a heap error instead of 130)."""
+    kept = INTERRUPTED.get(command, "nothing is half-written; rerun the same command")
+    print(f"interrupted: {kept}", file=sys.stderr)
+    if not from_command_line:
+        sys.exit(130)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    atexit._run_exitfuncs()
+    os._exit(130)
 
 
 def _without_lightnings_interrupt_notice(record: logging.LogRecord) -> bool:
