@@ -320,7 +320,9 @@ def test_a_tools_options_are_its_signature(tool, capsys):
         if dataclasses.is_dataclass(default):
             default = json.loads(json.dumps(dataclasses.asdict(default)))
         elif isinstance(default, tuple | Path):
-            default = list(default) if isinstance(default, tuple) else str(default)
+            default = (
+                json.loads(json.dumps(default)) if isinstance(default, tuple) else str(default)
+            )
         assert printed[name] == default, name
 
 
