@@ -27,13 +27,73 @@ def fit(*extra: str) -> list[str]:
     return ["fit", "-c", MAIN, "-c", TINY, *extra]
 
 
+EPISODES = ROOT / "wbvs_lightning" / "servo" / "episodes"
+
+
 def broken_episodes(tmp_path: Path, name: str, change) -> Path:
     """The shipped episodes file with its first episode (or its scene) changed."""
-    content = json.loads((ROOT / "wbvs_lightning" / "servo" / "episodes" / "ycb6.json").read_text())
+    content = json.loads((EPISODES / "ycb6.json").read_text())
     change(content)
     path = tmp_path / f"{name}.json"
     path.write_text(json.dumps(content))
     return path
+
+
+def perturbed_episode(tmp_path: Path, name: str, path: str, value) -> Path:
+    """The shipped perturbed file with one field of episode 5's perturbation (every kind) set:
+    ``path`` is dotted (``light.intensity``, ``distractors.0.position``); ``value`` a JSON
+    value, or a function of the perturbation that changes it."""
+    content = json.loads((EPISODES / "ycb6_perturbed.json").read_text())
+    perturbation = content["episodes"][5]["perturbation"]
+    if callable(value):
+        value(perturbation)
+    else:
+        *parents, last = path.split(".")
+        holder = perturbation
+        for key in parents:
+            holder = holder[int(key)] if isinstance(holder, list) else holder[key]
+        holder[int(last) if isinstance(holder, list) else last] = value
+    out = tmp_path / f"{name}.json"
+    out.write_text(json.dumps(content))
+    return out
+
+
+def twice_the_first_distractor(perturbation: dict) -> None:
+    perturbation["distractors"].append(dict(perturbation["distractors"][0]))
+
+
+# episode 5 of ycb6_perturbed.json: the master chef can at (0.55, 0), every kind
+PERTURBED = {
+    "text_intensity": ("light.intensity", "1.5"),
+    "bool_intensity": ("light.intensity", True),
+    "cold_light": ("light.kelvin", 100),
+    "scalar_direction": ("light.direction", 5),
+    "light_from_below": ("light.direction", [0, 0, 1]),
+    "scalar_occluder_start": ("occluder.start", 0.5),
+    "occluder_cube": ("occluder.shape", "cube"),
+    "no_occluder_width": ("occluder.width_fraction", 0),
+    "bright_occluder": ("occluder.color", [5, -3, 2]),
+    "fractional_steps": ("occluder.steps", 2.5),
+    "bool_first_step": ("occluder.first_step", True),
+    "text_rgb_sigma": ("noise.rgb_sigma", "3"),
+    "fractional_edge_holes": ("noise.edge_hole_px", 2.5),
+    "huge_edge_holes": ("noise.edge_hole_px", 10000000),
+    "full_dropout": ("noise.dropout", 1.0),
+    "scalar_focal_scale": ("intrinsics.focal_scale", 1.0),
+    "huge_focal_scale": ("intrinsics.focal_scale", [1e9, 1e9]),
+    "far_center_shift": ("intrinsics.center_shift", [10, 10]),
+    "short_center_shift": ("intrinsics.center_shift", [0.01]),
+    "number_distractor": ("distractors.0.object_id", 5),
+    "far_distractor": ("distractors.0.position", [1e6, -1e6]),
+    "off_table_distractor": ("distractors.0.position", [1.5, 0.0]),
+    "text_yaw": ("distractors.0.yaw", "x"),
+    "target_as_distractor": ("distractors.0.object_id", "002_master_chef_can"),
+    "distractor_on_target": ("distractors.0.position", [0.55, 0.0]),
+    "distractor_twice": ("", twice_the_first_distractor),
+    "number_kinds": ("kinds", 5),
+    "negative_noise_seed": ("seed", -1),
+    "text_noise_seed": ("seed", "7"),
+}
 
 
 def files(tmp_path: Path) -> dict[str, Path]:
@@ -107,6 +167,13 @@ def files(tmp_path: Path) -> dict[str, Path]:
     )
     made["short_base"] = broken_episodes(
         tmp_path, "short_base", lambda c: c.update(episodes=c["episodes"][:1])
+    )
+    made |= {
+        name: perturbed_episode(tmp_path, name, path, value)
+        for name, (path, value) in PERTURBED.items()
+    }
+    made["number_object"] = broken_episodes(
+        tmp_path, "number_object", lambda c: c["episodes"][0].__setitem__("object_id", 5)
     )
     made["text_id"] = broken_episodes(
         tmp_path, "text_id", lambda c: c["episodes"][0].__setitem__("id", "abc")
@@ -264,8 +331,128 @@ CASES = {
     "episodes with an unknown scene key": (servo_oracle("{scene_key}"), "['zoom']"),
     "episodes with unreachable joints": (servo_oracle("{far_joints}"), "outside the joint limits"),
     "a perturbation in a format 1 file": (servo_oracle("{perturbed_v1}"), "a perturbation needs"),
-    "a light of no intensity": (servo_oracle("{bad_light}"), "light needs intensity > 0"),
+    "a light of no intensity": (
+        servo_oracle("{bad_light}"),
+        "episode 0: light.intensity=0.0 must be a number in (0, 10]",
+    ),
     "an unknown distractor": (servo_oracle("{unknown_distractor}"), "unknown distractor(s)"),
+    "a light's intensity as text": (
+        servo_oracle("{text_intensity}"),
+        "episode 5: light.intensity='1.5' must be a number in (0, 10]",
+    ),
+    "a light's intensity true": (
+        servo_oracle("{bool_intensity}"),
+        "light.intensity=True must be a number",
+    ),
+    "a light of 100 K": (servo_oracle("{cold_light}"), "light.kelvin=100 must be a number in"),
+    "a light's direction a number": (
+        servo_oracle("{scalar_direction}"),
+        "light.direction=5 must be 3 numbers in a list",
+    ),
+    "a light from below the table": (
+        servo_oracle("{light_from_below}"),
+        "light.direction=[0, 0, 1] must point down",
+    ),
+    "an occluder's start a number": (
+        servo_oracle("{scalar_occluder_start}"),
+        "occluder.start=0.5 must be 2 numbers in a list",
+    ),
+    "an occluder of an unknown shape": (
+        servo_oracle("{occluder_cube}"),
+        "occluder.shape='cube' must be one of capsule, box, sphere",
+    ),
+    "an occluder of no width": (
+        servo_oracle("{no_occluder_width}"),
+        "occluder.width_fraction=0 must be a number in (0, 1)",
+    ),
+    "an occluder colour out of range": (
+        servo_oracle("{bright_occluder}"),
+        "occluder.color=[5, -3, 2] must be 3 numbers in a list, each in [0, 1]",
+    ),
+    "an occluder's steps a fraction": (
+        servo_oracle("{fractional_steps}"),
+        "occluder.steps=2.5 must be an integer in [1, 1000]",
+    ),
+    "an occluder's first step true": (
+        servo_oracle("{bool_first_step}"),
+        "occluder.first_step=True must be an integer",
+    ),
+    "a noise sigma as text": (
+        servo_oracle("{text_rgb_sigma}"),
+        "noise.rgb_sigma='3' must be a number in [0, 64]",
+    ),
+    "edge holes of a fractional width": (
+        servo_oracle("{fractional_edge_holes}"),
+        "noise.edge_hole_px=2.5 must be an integer in [0, 16]",
+    ),
+    "edge holes ten million px wide": (
+        servo_oracle("{huge_edge_holes}"),
+        "noise.edge_hole_px=10000000 must be an integer in [0, 16]",
+    ),
+    "a dropout of every pixel": (
+        servo_oracle("{full_dropout}"),
+        "noise.dropout=1.0 must be a number in [0, 1)",
+    ),
+    "a focal scale a number": (
+        servo_oracle("{scalar_focal_scale}"),
+        "intrinsics.focal_scale=1.0 must be 2 numbers in a list",
+    ),
+    "a focal scale of a billion": (
+        servo_oracle("{huge_focal_scale}"),
+        "intrinsics.focal_scale=[1000000000.0, 1000000000.0] must be 2 numbers",
+    ),
+    "a principal point ten images away": (
+        servo_oracle("{far_center_shift}"),
+        "intrinsics.center_shift=[10, 10] must be 2 numbers in a list, each in [-0.25, 0.25]",
+    ),
+    "a principal point shift of one number": (
+        servo_oracle("{short_center_shift}"),
+        "intrinsics.center_shift=[0.01] must be 2 numbers",
+    ),
+    "a distractor's id a number": (
+        servo_oracle("{number_distractor}"),
+        "distractor 0.object_id=5 must be a name",
+    ),
+    "a distractor a thousand km away": (
+        servo_oracle("{far_distractor}"),
+        "distractor 0.position=[1000000.0, -1000000.0] must be 2 numbers",
+    ),
+    "a distractor off the table": (
+        servo_oracle("{off_table_distractor}"),
+        "distractor 0.position=[1.5, 0.0] is off the table",
+    ),
+    "a distractor's yaw as text": (
+        servo_oracle("{text_yaw}"),
+        "distractor 0.yaw='x' must be a number",
+    ),
+    "the target as its own distractor": (
+        servo_oracle("{target_as_distractor}"),
+        "distractor 0 is the target object '002_master_chef_can'",
+    ),
+    "a distractor standing on the target": (
+        servo_oracle("{distractor_on_target}"),
+        "distractor 0 at [0.55, 0.0] stands on the target",
+    ),
+    "a distractor listed twice": (
+        servo_oracle("{distractor_twice}"),
+        "distractor(s) ['005_tomato_soup_can'] listed twice",
+    ),
+    "perturbation kinds a number": (
+        servo_oracle("{number_kinds}"),
+        "perturbation.kinds=5 must be a list of names",
+    ),
+    "a negative noise seed": (
+        servo_oracle("{negative_noise_seed}"),
+        "perturbation.seed=-1 must be an integer in [0,",
+    ),
+    "a noise seed as text": (
+        servo_oracle("{text_noise_seed}"),
+        "perturbation.seed='7' must be an integer",
+    ),
+    "an episode's object id a number": (
+        servo_oracle("{number_object}"),
+        "episode 0: object_id=5 must be a YCB id or a mesh file's path",
+    ),
     "servo with a loop setting out of range": (
         ["servo", "--controller", "oracle", "--loop.min_progress", "1.5"],
         "min_progress=1.5 must lie in (0, 1]",
@@ -406,6 +593,45 @@ CASES = {
         ],
         "is perturbed already",
     ),
+    "make-episodes a negative seed": (
+        ["make-episodes", "--out", "{folder}/e.json", "--seed", "-1"],
+        "--seed=-1 must be an integer >= 0",
+    ),
+    "make-episodes ten million candidates": (
+        ["make-episodes", "--out", "{folder}/e.json", "--candidates", "10000000"],
+        "--candidates=10000000 is more than 2000",
+    ),
+    "make-episodes an empty --perturb": (
+        ["make-episodes", "--out", "{folder}/e.json", "--perturb", ""],
+        "--perturb='' names no kind",
+    ),
+    "make-episodes no distractors with the distractors kind": (
+        ["make-episodes", "--out", "{folder}/e.json", "--perturb", "distractors"]
+        + ["--distractors", "0", "0"],
+        "--distractors 0 0 must be LOW HIGH with 0 <= LOW <= HIGH <= 20 and HIGH >= 1",
+    ),
+    "make-episodes distractors without their kind": (
+        ["make-episodes", "--out", "{folder}/e.json", "--distractors", "3", "3"],
+        "--distractors 3 3 needs the distractors kind in --perturb",
+    ),
+    "make-episodes --base with options it ignores": (
+        ["make-episodes", "--out", "{folder}/e.json", "--base", "ycb6.json", "--perturb"]
+        + ["light", "--per_object", "4", "--protocol", "cns"],
+        "so --per_object, --protocol would be ignored",
+    ),
+    "make-episodes --base without --perturb": (
+        ["make-episodes", "--out", "{folder}/e.json", "--base", "ycb6.json"],
+        "needs --perturb (without it the file is a copy)",
+    ),
+    "make-episodes --base missing": (
+        ["make-episodes", "--out", "{folder}/e.json", "--base", "{folder}/no.json"]
+        + ["--perturb", "light"],
+        "no.json not found",
+    ),
+    "servo with a tiny wrist camera": (
+        servo_oracle("ycb6.json") + ["--wrist_image_size", "8"],
+        "--wrist_image_size=8 must be 16..2048 px",
+    ),
     "make-episodes unknown object": (
         ["make-episodes", "--out", "{folder}/e.json", "--objects", "999_foo"],
         "999_foo",
@@ -531,7 +757,9 @@ def test_a_bad_input_is_one_line_and_exit_2(case, tmp_path):
 
 
 def test_the_matrix_has_every_kind_of_bad_input():
-    assert len(CASES) >= 70
+    from tests.test_estimator import API_CASES
+
+    assert len(CASES) + len(API_CASES) >= 150
 
 
 def test_debug_keeps_the_traceback(tmp_path):

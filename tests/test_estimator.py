@@ -233,6 +233,42 @@ def bad_inputs(view, K):
             {"mask_a": None, "object_id": "035_power_drill"},
             "not on ['035_power_drill']",
         ),
+        "a transposed mask": (
+            {"image_a": rgb[:, 8:], "mask_a": view.mask[:, 8:].T, "K": None},
+            "a mask has its image's height and width",
+        ),
+        "a mask of another size": ({"mask_a": view.mask[:-1]}, "do not match images"),
+        "a 1 x 1 image": (
+            {"image_a": rgb[:1, :1], "mask_a": view.mask[:1, :1]},
+            "images of 1x1 px: need at least 16 px a side",
+        ),
+        "1 x 1 images both": (
+            {"image_a": rgb[:1, :1], "mask_a": None, "image_b": rgb[:1, :1], "mask_b": None},
+            "need at least 16 px a side",
+        ),
+        "a float mask of 0.1": (
+            {"mask_a": np.full(view.mask.shape, 0.1)},
+            "masks of dtype float64: pass bool, or 0 and 1, these hold [0.1]",
+        ),
+        "a mask of text": ({"mask_a": np.full(view.mask.shape, "x")}, "pass bool, or 0 and 1"),
+        "batches of 2 against 3": (
+            {
+                "image_a": np.stack([rgb] * 2),
+                "mask_a": np.stack([view.mask] * 2),
+                "image_b": np.stack([rgb] * 3),
+                "mask_b": np.stack([view.mask] * 3),
+                "distance_a": [0.5, 0.5],
+            },
+            "2 images a against 3 images b",
+        ),
+        "an unknown object with masks given": (
+            {"object_id": "no_such_object", SEGMENTER: False},
+            "object_id='no_such_object' is not one of the model's",
+        ),
+        "an unknown object with masks and a segmenter": (
+            {"object_id": "no_such_object"},
+            "not on ['no_such_object']",
+        ),
     }
 
 
@@ -241,7 +277,14 @@ API_CASES = ["float 0-255", "NaN image", "negative distance", "zero distance", "
 API_CASES += ["inf distance", "string distance", "one K for two sizes", "K all zeros"]
 API_CASES += ["K of rank 2", "K with a NaN", "K of another image size"]
 API_CASES += ["no mask and no segmenter", "no mask and no object id"]
-API_CASES += ["an object the segmenter does not know"]
+API_CASES += [
+    "an object the segmenter does not know",
+    "a transposed mask",
+    "a mask of another size",
+]
+API_CASES += ["a 1 x 1 image", "1 x 1 images both", "a float mask of 0.1", "a mask of text"]
+API_CASES += ["batches of 2 against 3", "an unknown object with masks given"]
+API_CASES += ["an unknown object with masks and a segmenter"]
 
 
 def relative_pose_of_case(estimator: PoseEstimator, a, b, K, change: dict):
@@ -249,7 +292,9 @@ def relative_pose_of_case(estimator: PoseEstimator, a, b, K, change: dict):
     segmenter; a case marked ``SEGMENTER: False`` runs without it)."""
     change = dict(change)
     if not change.pop(SEGMENTER, True):
-        estimator = PoseEstimator(estimator.model, estimator.render, estimator.pair)
+        estimator = PoseEstimator(
+            estimator.model, estimator.render, estimator.pair, objects=estimator.objects
+        )
     arguments = dict(image_a=a.rgb, mask_a=a.mask, image_b=b.rgb, mask_b=b.mask, K=K)
     return estimator.relative_pose(**(arguments | {"distance_a": 0.5} | change))
 

@@ -73,7 +73,9 @@ def test_a_perturbation_round_trips_through_json_and_bad_fields_are_named(pool):
     assert Perturbation.from_json(drawn.to_json(), "episode 0") == drawn
     raw = drawn.to_json()
     raw["light"]["intensity"] = -1.0
-    with pytest.raises(PerturbationError, match="episode 0: light needs intensity > 0"):
+    with pytest.raises(
+        PerturbationError, match=r"episode 0: light.intensity=-1.0 must be a number in \(0, 10\]"
+    ):
         Perturbation.from_json(raw, "episode 0")
     raw = drawn.to_json() | {"kinds": ["light"]}
     with pytest.raises(PerturbationError, match="do not match"):

@@ -29,6 +29,9 @@ from .views import check_rolls, match_light, prepare_views, reduce_to_focal
 Array = np.ndarray | Tensor
 
 
+MIN_IMAGE_PX = 16
+
+
 def _numpy(value) -> np.ndarray:
     return np.asarray(value.detach().cpu() if isinstance(value, Tensor) else value)
 
@@ -45,6 +48,12 @@ def _batched_images(images: Array) -> np.ndarray:
     images = np.asarray(images)
     if images.ndim not in (3, 4) or images.shape[-1] != 3:
         raise ValueError(f"images of shape {images.shape}: need (H, W, 3) or (B, H, W, 3) RGB")
+    if min(images.shape[-3:-1]) < MIN_IMAGE_PX:
+        height, width = images.shape[-3:-1]
+        raise ValueError(
+            f"images of {width}x{height} px: need at least {MIN_IMAGE_PX} px a side, the object "
+            "seen in them"
+        )
     kind = images.dtype.kind
     if kind not in "fiu":
         raise ValueError(f"images of dtype {images.dtype}: pass uint8 RGB or floats in [0, 1]")
@@ -134,11 +143,22 @@ def _rigid(T: Array) -> Tensor:
 
 
 def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
-    masks = _numpy(masks).astype(bool)
-    masks = masks.reshape(images.shape[:3]) if masks.size == images[..., 0].size else masks
-    if masks.shape != images.shape[:3]:
-        raise ValueError(f"masks of shape {masks.shape} do not match images {images.shape}")
-    return masks
+    """``(B, H, W)`` bool from masks of the images' height and width, ``(H, W)`` for one
+    image; bool, or numbers that are all 0 or 1."""
+    masks = _numpy(masks)
+    count, height, width = images.shape[:3]
+    fits = masks.shape == (count, height, width) or (count == 1 and masks.shape == (height, width))
+    if not fits:
+        raise ValueError(
+            f"masks of shape {masks.shape} do not match images {images.shape}: a mask has its "
+            f"image's height and width, ({height}, {width}), one per image"
+        )
+    if masks.dtype != bool:
+        values = np.unique(masks) if masks.dtype.kind in "iuf" else None
+        if values is None or not np.isin(values, (0, 1)).all():
+            shown = "" if values is None else f", these hold {values[:4].tolist()}"
+            raise ValueError(f"masks of dtype {masks.dtype}: pass bool, or 0 and 1{shown}")
+    return masks.reshape(count, height, width).astype(bool)
 
 
 class PoseEstimator:
@@ -152,7 +172,8 @@ class PoseEstimator:
     brought to the second's light (``match_light``: one gain a colour channel). With ``rolls``
     > 1 (a centred model), the first image's estimate is the mean over that many copies of its
     centred view rolled about the virtual camera's axis (``transform_over_rolls``): the model
-    was trained on every roll, so each copy is a fresh draw of its error.
+    was trained on every roll, so each copy is a fresh draw of its error. ``objects``: the
+    model's training objects (``load`` gives them), which an ``object_id`` must be one of.
     """
 
     def __init__(
@@ -163,8 +184,10 @@ class PoseEstimator:
         segmenter: MaskPredictor | None = None,
         match_light: bool = True,
         rolls: int = 1,
+        objects: list[str] | None = None,
     ) -> None:
         check_rolls(rolls, pair)
+        self.objects = objects
         self.model = model.eval()
         self.render = render
         self.pair = pair
@@ -188,6 +211,16 @@ class PoseEstimator:
             )
         masks = self.segmenter.masks(rgb, object_id)
         return masks[0] if np.ndim(image) == 3 else masks
+
+    def _check_object(self, object_id: str | None) -> None:
+        """``ValueError`` for an ``object_id`` that the segmenter (or, without one, the model)
+        was not trained on."""
+        if object_id is None:
+            return
+        if self.segmenter is not None:
+            self.segmenter.check_objects([object_id], "object_id")
+        elif self.objects is not None and object_id not in self.objects:
+            raise ValueError(f"object_id={object_id!r} is not one of the model's {self.objects}")
 
     @property
     def device(self) -> torch.device:
@@ -318,6 +351,12 @@ class PoseEstimator:
         self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None, object_id=None
     ) -> Tensor:
         rgb_a, rgb_b = _batched_images(image_a), _batched_images(image_b)
+        if len(rgb_a) != len(rgb_b):
+            raise ValueError(
+                f"{len(rgb_a)} images a against {len(rgb_b)} images b: pass one image b for each "
+                "image a"
+            )
+        self._check_object(object_id)
         mask_a = _batched_masks(self.mask(rgb_a, object_id) if mask_a is None else mask_a, rgb_a)
         mask_b = _batched_masks(self.mask(rgb_b, object_id) if mask_b is None else mask_b, rgb_b)
         if self.match_light:
@@ -377,4 +416,4 @@ def load(
     if segmenter is not None:
         masks = MaskPredictor.load(segmenter)
         masks.check_objects(run.objects, f"the objects of the pose model {checkpoint}")
-    return PoseEstimator(run.model, run.render, run.pair, masks, match_light, rolls)
+    return PoseEstimator(run.model, run.render, run.pair, masks, match_light, rolls, run.objects)

@@ -184,11 +184,6 @@ class Perturbation:
     def to_json(self) -> dict:
         """JSON-ready: lists for tuples, ``kinds`` first."""
 
-        def listed(value):
-            if isinstance(value, dict):
-                return {k: listed(v) for k, v in value.items()}
-            return [listed(v) for v in value] if isinstance(value, tuple | list) else value
-
         return {"kinds": list(self.kinds), **listed(asdict(self))}
 
     @classmethod
@@ -199,9 +194,7 @@ class Perturbation:
         known = {f.name for f in fields(cls)} | {"kinds"}
         if unknown := sorted(set(raw) - known):
             raise PerturbationError(f"{where}: unknown perturbation key(s) {unknown}")
-        seed = raw.get("seed")
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise PerturbationError(f"{where}: perturbation.seed must be an integer")
+        seed = SEED.read(raw.get("seed"), f"{where}: perturbation.seed")
         parts = {
             "light": LightChange,
             "occluder": Occluder,
@@ -213,11 +206,16 @@ class Perturbation:
             for name, kind in parts.items()
         }
         if not isinstance(raw.get("distractors", []), list):
-            raise PerturbationError(f"{where}: distractors must be a list")
+            raise PerturbationError(f"{where}: perturbation.distractors must be a list")
         distractors = tuple(
             _build(Distractor, d, f"{where}: distractor {i}")
             for i, d in enumerate(raw.get("distractors", []))
         )
+        kinds = raw.get("kinds", [])
+        if not isinstance(kinds, list) or not all(isinstance(k, str) for k in kinds):
+            raise PerturbationError(
+                f"{where}: perturbation.kinds={kinds!r} must be a list of names"
+            )
         perturbation = cls(seed=seed, distractors=distractors, **values)
         check_perturbation(perturbation, where)
         if "kinds" in raw and list(raw["kinds"]) != list(perturbation.kinds):
@@ -228,68 +226,141 @@ class Perturbation:
         return perturbation
 
 
-def _build(kind, raw, where: str):
-    """A frozen dataclass from a JSON object, lists as tuples, numbers checked finite."""
-    names = {f.name for f in fields(kind)}
-    if not isinstance(raw, dict) or set(raw) != names:
-        raise PerturbationError(f"{where} must be an object with the keys {sorted(names)}")
+@dataclass(frozen=True)
+class Field:
+    """One stored value's type and range: a number (``float``; an integer is one too), an
+    ``int`` or a ``str``; ``size`` numbers in a list when given; within ``low``..``high``
+    (open at an end whose ``open_low`` / ``open_high`` is set); a ``str`` one of ``choices``
+    when given, else not empty."""
 
-    def tupled(value):
-        return tuple(tupled(v) for v in value) if isinstance(value, list) else value
+    kind: type
+    low: float = -math.inf
+    high: float = math.inf
+    size: int | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple[str, ...] = ()
 
-    values = {k: tupled(v) for k, v in raw.items()}
-    for key, value in values.items():
-        numbers = np.asarray(value if key not in ("object_id", "shape") else 0, dtype=object)
-        try:
-            finite = np.isfinite(numbers.astype(np.float64)).all()
-        except (TypeError, ValueError):
-            finite = False
-        if not finite:
-            raise PerturbationError(f"{where}: {key}={value!r} must be finite numbers")
-    return kind(**values)
+    def describe(self) -> str:
+        if self.kind is str:
+            return f"one of {', '.join(self.choices)}" if self.choices else "a name"
+        what = "an integer" if self.kind is int else "a number"
+        if self.size is not None:
+            what = f"{self.size} numbers in a list, each"
+        if math.isinf(self.low) and math.isinf(self.high):
+            return f"{what} (finite)"
+        return (
+            f"{what} in {'(' if self.open_low else '['}{self.low:g}, {self.high:g}"
+            f"{')' if self.open_high else ']'}"
+        )
+
+    def _scalar_ok(self, value) -> bool:
+        if self.kind is str:
+            return isinstance(value, str) and (
+                value in self.choices if self.choices else value != ""
+            )
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        if self.kind is int and not isinstance(value, int):
+            return False
+        above = value > self.low if self.open_low else value >= self.low
+        below = value < self.high if self.open_high else value <= self.high
+        return math.isfinite(value) and above and below
+
+    def read(self, value, path: str):
+        """``value`` (a list as a tuple) when it fits; else ``PerturbationError`` naming
+        ``path``."""
+        if self.size is None:
+            ok = self._scalar_ok(value)
+        else:
+            ok = isinstance(value, list | tuple) and len(value) == self.size
+            ok = ok and all(self._scalar_ok(v) for v in value)
+        if not ok:
+            raise PerturbationError(f"{path}={value!r} must be {self.describe()}")
+        return tuple(value) if self.size is not None else value
+
+
+MAX_STEP = 1000  # no episode runs longer than this many steps
+# every stored field: its type, shape and range (the drawn values lie well inside)
+SCHEMA: dict[type, dict[str, Field]] = {
+    LightChange: {
+        "intensity": Field(float, 0.0, 10.0, open_low=True),
+        "kelvin": Field(float, 1000.0, 40000.0),
+        "direction": Field(float, -1.0, 1.0, size=3),
+    },
+    Distractor: {
+        "object_id": Field(str),
+        "position": Field(float, -2.0, 2.0, size=2),
+        "yaw": Field(float, -4 * math.pi, 4 * math.pi),
+    },
+    Occluder: {
+        "shape": Field(str, choices=OCCLUDER_KINDS),
+        "width_fraction": Field(float, 0.0, 1.0, open_low=True, open_high=True),
+        "depth_m": Field(float, 0.02, 2.0, open_low=True),
+        "first_step": Field(int, 0, MAX_STEP),
+        "steps": Field(int, 1, MAX_STEP),
+        "start": Field(float, -1.0, 2.0, size=2),
+        "end": Field(float, -1.0, 2.0, size=2),
+        "angle": Field(float, -4 * math.pi, 4 * math.pi),
+        "color": Field(float, 0.0, 1.0, size=3),
+    },
+    SensorNoise: {
+        "rgb_sigma": Field(float, 0.0, 64.0),
+        "depth_k": Field(float, 0.0, 0.1),
+        "edge_hole_px": Field(int, 0, 16),
+        "dropout": Field(float, 0.0, 1.0, open_high=True),
+    },
+    IntrinsicsError: {
+        "focal_scale": Field(float, 0.5, 2.0, size=2),
+        "center_shift": Field(float, -0.25, 0.25, size=2),
+    },
+}
+SEED = Field(int, 0, 2**63 - 1)
+
+
+def _build(kind: type, raw, where: str):
+    """A frozen dataclass of ``SCHEMA`` from its JSON object, every field read by its
+    ``Field``."""
+    schema = SCHEMA[kind]
+    if not isinstance(raw, dict) or set(raw) != set(schema):
+        raise PerturbationError(f"{where} must be an object with the keys {sorted(schema)}")
+    return kind(**{key: field.read(raw[key], f"{where}.{key}") for key, field in schema.items()})
 
 
 def check_perturbation(perturbation: Perturbation, where: str = "perturbation") -> None:
-    """``PerturbationError`` for values no scene can stage."""
-    light, occluder = perturbation.light, perturbation.occluder
-    noise, intrinsics = perturbation.noise, perturbation.intrinsics
-    problems = []
-    if light is not None:
-        if not (
-            light.intensity > 0 and 1000 <= light.kelvin <= 40000 and len(light.direction) == 3
-        ):
-            problems.append("light needs intensity > 0, kelvin in 1000..40000, a 3D direction")
-        elif np.linalg.norm(light.direction) < 1e-6:
-            problems.append("light.direction must not be zero")
-    if occluder is not None and not (
-        occluder.shape in OCCLUDER_KINDS
-        and 0 < occluder.width_fraction < 1
-        and occluder.depth_m > 0.02
-        and occluder.first_step >= 0
-        and occluder.steps >= 1
-        and len(occluder.start) == len(occluder.end) == 2
-        and len(occluder.color) == 3
-    ):
-        problems.append(
-            f"occluder needs shape in {OCCLUDER_KINDS}, 0 < width_fraction < 1, depth_m > "
-            "0.02, first_step >= 0, steps >= 1, 2D start and end, an RGB color"
+    """``PerturbationError`` naming the field for a value ``SCHEMA`` does not allow or no scene
+    can stage: a light from below the table, a distractor off the table or listed twice."""
+    SEED.read(perturbation.seed, f"{where}: perturbation.seed")
+    parts = [(name, getattr(perturbation, name)) for name in ("light", "occluder", "noise")]
+    parts += [("intrinsics", perturbation.intrinsics)]
+    parts += [(f"distractor {i}", d) for i, d in enumerate(perturbation.distractors)]
+    for name, part in parts:
+        if part is not None:
+            for key, field in SCHEMA[type(part)].items():
+                field.read(listed(getattr(part, key)), f"{where}: {name}.{key}")
+    light = perturbation.light
+    if light is not None and not light.direction[2] < -0.05:
+        raise PerturbationError(
+            f"{where}: light.direction={list(light.direction)} must point down (z < -0.05): "
+            "a light from below the table lights nothing the camera sees"
         )
-    if noise is not None and not (
-        noise.rgb_sigma >= 0
-        and noise.depth_k >= 0
-        and noise.edge_hole_px >= 0
-        and 0 <= noise.dropout < 1
-    ):
-        problems.append("noise needs rgb_sigma, depth_k, edge_hole_px >= 0 and 0 <= dropout < 1")
-    if intrinsics is not None and not (
-        len(intrinsics.focal_scale) == len(intrinsics.center_shift) == 2
-        and min(intrinsics.focal_scale) > 0
-    ):
-        problems.append("intrinsics needs two positive focal_scale values and two center_shift")
-    if any(len(d.position) != 2 for d in perturbation.distractors):
-        problems.append("a distractor's position must be (x, y)")
-    if problems:
-        raise PerturbationError(f"{where}: " + "; ".join(problems))
+    for index, distractor in enumerate(perturbation.distractors):
+        x, y = distractor.position
+        if not (TABLE_X[0] <= x <= TABLE_X[1] and TABLE_Y[0] <= y <= TABLE_Y[1]):
+            raise PerturbationError(
+                f"{where}: distractor {index}.position={list(distractor.position)} is off the "
+                f"table (x in {list(TABLE_X)}, y in {list(TABLE_Y)})"
+            )
+    ids = [d.object_id for d in perturbation.distractors]
+    if twice := sorted({i for i in ids if ids.count(i) > 1}):
+        raise PerturbationError(f"{where}: distractor(s) {twice} listed twice: name each once")
+
+
+def listed(value):
+    """Tuples as lists, all the way down (JSON's shape)."""
+    if isinstance(value, dict):
+        return {k: listed(v) for k, v in value.items()}
+    return [listed(v) for v in value] if isinstance(value, tuple | list) else value
 
 
 def noise_rng(seed: int, image: int) -> np.random.Generator:

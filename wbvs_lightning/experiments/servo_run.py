@@ -129,6 +129,8 @@ def run_benchmark(
     learned stage's (``make_controller``)."""
     check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
     check_min_visible(min_visible)
+    if wrist_image_size is not None and not 16 <= wrist_image_size <= 2048:
+        raise ValueError(f"--wrist_image_size={wrist_image_size} must be 16..2048 px")
     predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
     check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)

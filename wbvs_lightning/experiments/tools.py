@@ -16,9 +16,8 @@ from ..files import check_writable
 from ..masks import MaskPredictor
 from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M, MIN_VISIBLE_SHARE
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
-from ..servo.making import CANDIDATES, make_episodes_file
+from ..servo.making import make_episodes_file, perturbation_kinds
 from ..sim.clutter import ClutterConfig
-from ..sim.draw import DEFAULT_RANGES
 from . import bench_data as data_benchmark
 from . import bench_elevation as elevation_benchmark
 from . import bench_estimate as estimate_benchmark
@@ -324,14 +323,14 @@ def servo(
 def make_episodes(
     *,
     out: Path,
-    objects: list[str] = DEFAULT_OBJECTS,
-    per_object: int = 8,
+    objects: list[str] | None = None,
+    per_object: int | None = None,
     seed: int = 0,
-    protocol: str = "hemisphere",
+    protocol: str | None = None,
     baseline_deg: tuple[float, float] | None = None,
     perturb: list[str] = [],  # noqa: B006 - read only; the CLI's default
-    distractors: tuple[int, int] = DEFAULT_RANGES.distractors,
-    candidates: int = CANDIDATES,
+    distractors: tuple[int, int] | None = None,
+    candidates: int | None = None,
     base: str | None = None,
     overwrite: bool = False,
     asset_root: str | None = None,
@@ -340,22 +339,23 @@ def make_episodes(
 
     Args:
         out: the episodes JSON to write.
-        objects: YCB ids or mesh files.
-        per_object: episodes per object.
+        objects: YCB ids or mesh files (default: the six of Table I).
+        per_object: episodes per object (default: 8).
         seed: the file's seed.
-        protocol: hemisphere (Table I) or cns (CNS's benchmark poses, the object at 0.4, 0).
+        protocol: hemisphere (Table I, the default) or cns (CNS's benchmark poses, the object
+            at 0.4, 0).
         baseline_deg: the start-to-target rotation's range (low, high); default 30 150, or
             3 180 for cns.
         perturb: perturbation kinds, comma-separated or several: light, distractors,
             occluder, noise, intrinsics; episodes take each kind alone, then all, in turn.
-        distractors: how many distractors (low, high) an episode with them has.
-        candidates: camera poses tried per object.
+        distractors: how many distractors (low, high) an episode with them has (default: 2 5).
+        candidates: camera poses tried per object (default: 96).
         base: an episodes file whose episodes (poses, objects, scene) are perturbed instead of
-            new ones (objects, per_object, protocol, baseline_deg, candidates unused).
+            new ones (then objects, per_object, protocol, baseline_deg and candidates are
+            refused).
         overwrite: replace an existing out.
         asset_root: folder of the YCB meshes (distractors are drawn from all of it).
     """
-    kinds = tuple(kind for entry in perturb for kind in entry.split(",") if kind)
     made = make_episodes_file(
         out,
         objects=objects,
@@ -363,7 +363,7 @@ def make_episodes(
         seed=seed,
         protocol=protocol,
         baseline_deg=baseline_deg,
-        kinds=kinds,
+        kinds=perturbation_kinds(perturb),
         distractors=distractors,
         candidates=candidates,
         base=base,

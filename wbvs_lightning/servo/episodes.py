@@ -83,7 +83,16 @@ def episodes_to_json(episodes: list[Episode], scene: RobotSceneConfig) -> dict:
 
 def save_episodes(path: Path, episodes: list[Episode], scene: RobotSceneConfig) -> None:
     """Write an episodes file (``load_episodes`` reads it) whole: into a temporary file beside
-    it, renamed over ``path`` once written, so a reader never sees half a file."""
+    it, renamed over ``path`` once written, so a reader never sees half a file. Every
+    perturbation is checked as the loader checks it first."""
+    for episode in episodes:  # what the loader would refuse is never written
+        if episode.perturbation is not None:
+            where = f"episode {episode.id}"
+            try:
+                Perturbation.from_json(episode.perturbation.to_json(), where)
+            except PerturbationError as error:
+                raise EpisodeError(str(error)) from None
+            _check_distractors_beside(episode, scene.object_position, where)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
     try:
@@ -178,11 +187,17 @@ def load_episodes(
     for index, raw in enumerate(content["episodes"]):
         if not isinstance(raw, dict):
             raise EpisodeError(f"{path.name} episode #{index} is not an object")
+        if "id" in raw and (isinstance(raw["id"], bool) or not isinstance(raw["id"], int)):
+            raise EpisodeError(
+                f"{path.name} episode #{index}: the id must be an integer, not {raw['id']!r}"
+            )
         where = f"{path.name} episode {raw.get('id', index)}"
         if raw.get("id") in seen:
             raise EpisodeError(f"{where}: the id is used twice; give every episode its own id")
         seen.add(raw.get("id"))
-        episodes.append(_episode(raw, where, content["format"], known_objects))
+        episode = _episode(raw, where, content["format"], known_objects)
+        _check_distractors_beside(episode, scene.object_position, where)
+        episodes.append(episode)
     if not episodes:
         raise EpisodeError(f"{path} holds no episodes")
     if objects:
@@ -224,10 +239,12 @@ def _episode(raw: dict, where: str, version: str, known_objects: list[str] | Non
             return []
         return [o for o in object_ids if o not in known_objects and not is_mesh_path(o)]
 
-    if "id" in raw and (isinstance(raw["id"], bool) or not isinstance(raw["id"], int)):
-        raise EpisodeError(f"{where}: the id must be an integer, not {raw['id']!r}")
     if missing := EPISODE_KEYS - set(raw):
         raise EpisodeError(f"{where}: missing {sorted(missing)}")
+    if not isinstance(raw["object_id"], str) or not raw["object_id"]:
+        raise EpisodeError(
+            f"{where}: object_id={raw['object_id']!r} must be a YCB id or a mesh file's path"
+        )
     if unknown([raw["object_id"]]):
         raise EpisodeError(f"{where}: unknown object {raw['object_id']!r}; known: {known_objects}")
     for key in ("q_start", "q_target"):
@@ -247,3 +264,23 @@ def _episode(raw: dict, where: str, version: str, known_objects: list[str] | Non
             raise EpisodeError(f"{where}: unknown distractor(s) {strange}; known: {known_objects}")
     fields = {k: raw[k] for k in Episode.__dataclass_fields__ if k != "perturbation"}
     return Episode(**fields, perturbation=perturbation)
+
+
+ON_TARGET_M = 0.01  # a distractor's frame this near the target's stands on it
+
+
+def _check_distractors_beside(episode: Episode, object_position, where: str) -> None:
+    """``EpisodeError`` for a distractor that is the target object or stands on it."""
+    for index, distractor in enumerate(
+        episode.perturbation.distractors if episode.perturbation else ()
+    ):
+        if distractor.object_id == episode.object_id:
+            raise EpisodeError(
+                f"{where}: distractor {index} is the target object {episode.object_id!r}: "
+                "choose another object"
+            )
+        if math.dist(distractor.position, object_position) < ON_TARGET_M:
+            raise EpisodeError(
+                f"{where}: distractor {index} at {list(distractor.position)} stands on the "
+                f"target (at {list(object_position)}): move it beside the target"
+            )

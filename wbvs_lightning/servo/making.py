@@ -16,10 +16,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ..files import check_writable
+from ..files import check_writable, exclusive_lock
 from ..geometry import geodesic_angle, sample_camera_poses, sample_tabletop_poses
 from ..perturbations import PERTURBATION_KINDS, Perturbation, PerturbationError
-from ..recipe import is_mesh_path
+from ..recipe import DEFAULT_OBJECTS, is_mesh_path
 from ..sim.assets import ObjectAsset, available_objects, load_objects, resolve_asset_root
 from ..sim.draw import DEFAULT_RANGES, DrawRanges, draw_perturbation, footprint
 from ..sim.kinematics import PandaKinematics
@@ -262,64 +262,145 @@ def perturb_episodes(
     return perturbed
 
 
+PER_OBJECT = 8  # make-episodes' default
+MAX_CANDIDATES = 2000  # each is solved by IK: 2,000 took 314 s on a 2-core CPU, 96 3.4 s
+MAX_DISTRACTORS = 20
+BASE_IGNORES = ("objects", "per_object", "protocol", "baseline_deg", "candidates")
+
+
+def perturbation_kinds(perturb: list[str]) -> tuple[str, ...]:
+    """The kinds of ``--perturb`` (each comma-separated or several); ``EpisodeError`` when it
+    is given and names none."""
+    kinds = tuple(kind for entry in perturb for kind in entry.split(",") if kind)
+    if perturb and not kinds:
+        raise EpisodeError(
+            f"--perturb={','.join(perturb)!r} names no kind: {', '.join(PERTURBATION_KINDS)}"
+        )
+    return kinds
+
+
+def check_request(
+    *,
+    seed: int,
+    kinds: tuple[str, ...],
+    distractors: tuple[int, int] | None,
+    base: str | None,
+    **generation,
+) -> None:
+    """``EpisodeError`` for a ``make-episodes`` request that cannot be met or would ignore an
+    option, before any mesh loads; ``generation`` holds ``BASE_IGNORES`` (``None``: not
+    given)."""
+    if isinstance(seed, bool) or not 0 <= seed < 2**63:
+        raise EpisodeError(f"--seed={seed} must be an integer >= 0")
+    if base is not None:
+        if given := [key for key in BASE_IGNORES if generation.get(key) is not None]:
+            raise EpisodeError(
+                f"--base perturbs {base}'s own episodes, so --{', --'.join(given)} would be "
+                "ignored: drop them, or make new episodes without --base"
+            )
+        if not kinds:
+            raise EpisodeError(f"--base={base} needs --perturb (without it the file is a copy)")
+    candidates = generation.get("candidates")
+    if candidates is not None and candidates > MAX_CANDIDATES:
+        raise EpisodeError(
+            f"--candidates={candidates} is more than {MAX_CANDIDATES}: each candidate pose is "
+            f"solved by IK ({MAX_CANDIDATES} take about 5 min here); the default is {CANDIDATES}"
+        )
+    if distractors is not None:
+        low, high = distractors
+        if "distractors" not in kinds:
+            raise EpisodeError(
+                f"--distractors {low} {high} needs the distractors kind in --perturb"
+            )
+        if not 0 <= low <= high <= MAX_DISTRACTORS or high < 1:
+            raise EpisodeError(
+                f"--distractors {low} {high} must be LOW HIGH with 0 <= LOW <= HIGH <= "
+                f"{MAX_DISTRACTORS} and HIGH >= 1"
+            )
+
+
 def make_episodes_file(
     out: Path,
     *,
-    objects: list[str],
-    per_object: int,
-    seed: int,
-    protocol: str,
-    baseline_deg: tuple[float, float] | None,
-    kinds: tuple[str, ...],
-    distractors: tuple[int, int],
-    candidates: int,
-    base: str | None,
-    overwrite: bool,
-    asset_root: str | None,
+    objects: list[str] | None = None,
+    per_object: int | None = None,
+    seed: int = 0,
+    protocol: str | None = None,
+    baseline_deg: tuple[float, float] | None = None,
+    kinds: tuple[str, ...] = (),
+    distractors: tuple[int, int] | None = None,
+    candidates: int | None = None,
+    base: str | None = None,
+    overwrite: bool = False,
+    asset_root: str | None = None,
 ) -> int:
     """Write the episodes file ``out`` (``make-episodes``; its options say what each argument
-    does): new episodes, or those of ``base``, perturbed with ``kinds``; the count written."""
+    does; ``None``: the default): new episodes, or those of ``base``, perturbed with
+    ``kinds``; the count written. Every argument is checked before a mesh loads; a lock beside
+    ``out`` refuses a second writer, and the file is written whole or not at all."""
+    generation = {key: value for key, value in locals().items() if key in BASE_IGNORES}
+    check_request(seed=seed, kinds=kinds, distractors=distractors, base=base, **generation)
+    protocol = protocol or "hemisphere"
+    per_object = PER_OBJECT if per_object is None else per_object
+    candidates = CANDIDATES if candidates is None else candidates
     baseline_deg = tuple(baseline_deg or default_baseline(protocol))
     check_generation(per_object, baseline_deg, candidates, protocol, kinds)
-    ranges = replace(DEFAULT_RANGES, distractors=tuple(distractors))
+    ranges = replace(DEFAULT_RANGES, distractors=tuple(distractors or DEFAULT_RANGES.distractors))
     if out.is_dir():
         raise FileExistsError(f"--out={out} is a directory: name the episodes file to write")
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
     check_writable(out.parent, "--out's folder")
-    pool = []
-    if kinds:
-        pool = load_objects(available_objects(resolve_asset_root(asset_root)), asset_root)
-        if "distractors" in kinds and ranges.distractors[1] > len(pool) - 1:
+    if "distractors" in kinds:
+        available = len(available_objects(resolve_asset_root(asset_root)))
+        if ranges.distractors[1] > available - 1:
             raise ValueError(
                 f"--distractors {ranges.distractors[0]} {ranges.distractors[1]}: the asset "
-                f"root holds {len(pool)} objects, so an episode can have {len(pool) - 1} "
+                f"root holds {available} objects, so an episode can have {available - 1} "
                 "distractors at most"
             )
+    made, scene = None, None
     if base is not None:
         made, scene = load_episodes(base, None)
         if any(e.perturbation is not None for e in made):
             raise ValueError(f"--base={base} is perturbed already: name an unperturbed file")
-        objects = sorted({e.object_id for e in made})
-        assets = load_objects(objects, asset_root)
-    else:
-        objects = [str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects]
-        assets = load_objects(objects, asset_root)
-        position = CNS_POSITION if protocol == "cns" else RobotSceneConfig.object_position
-        scene = RobotSceneConfig(object_position=position)
-        made = generate_episodes(
-            objects,
-            {object_id: asset.center for object_id, asset in zip(objects, assets, strict=True)},
-            per_object,
-            scene,
-            PandaKinematics(),
-            seed,
-            baseline_deg=baseline_deg,
-            candidates=candidates,
-            protocol=protocol,
-        )
-    if kinds:
-        by_id = {asset.object_id: asset for asset in [*assets, *pool]}
-        made = perturb_episodes(made, kinds, by_id, pool, scene, seed, ranges, asset_root)
-    save_episodes(out, made, scene)
+    with exclusive_lock(out.with_name(f".{out.name}.lock"), f"the episodes file {out}"):
+        if out.exists() and not overwrite:
+            raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
+        if made is None:
+            objects = [
+                str(Path(o).resolve()) if is_mesh_path(o) else o for o in objects or DEFAULT_OBJECTS
+            ]
+            assets = load_objects(objects, asset_root)
+            position = CNS_POSITION if protocol == "cns" else RobotSceneConfig.object_position
+            scene = RobotSceneConfig(object_position=position)
+            centers = {o: asset.center for o, asset in zip(objects, assets, strict=True)}
+            made = generate_episodes(
+                objects,
+                centers,
+                per_object,
+                scene,
+                PandaKinematics(),
+                seed,
+                baseline_deg=baseline_deg,
+                candidates=candidates,
+                protocol=protocol,
+            )
+        if kinds:
+            made = _perturbed(made, kinds, scene, seed, ranges, asset_root)
+        save_episodes(out, made, scene)
     return len(made)
+
+
+def _perturbed(
+    made: list[Episode],
+    kinds: tuple[str, ...],
+    scene: RobotSceneConfig,
+    seed: int,
+    ranges: DrawRanges,
+    asset_root: str | None,
+) -> list[Episode]:
+    """``perturb_episodes`` with every object of the asset root as the distractors' pool."""
+    pool = load_objects(available_objects(resolve_asset_root(asset_root)), asset_root)
+    by_id = {asset.object_id: asset for asset in pool}
+    if missing := sorted({e.object_id for e in made} - set(by_id)):
+        by_id |= {a.object_id: a for a in load_objects(missing, asset_root)}
+    return perturb_episodes(made, kinds, by_id, pool, scene, seed, ranges, asset_root)
