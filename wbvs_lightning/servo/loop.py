@@ -12,10 +12,10 @@ from ..masks import MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
 from ..sim.kinematics import PandaKinematics
-from ..sim.robot import PandaScene
 from .controllers import Command, Controller
 from .episodes import Episode
 from .metrics import add_metric, add_s_metric, pose_errors, strict_success
+from .world import World
 
 
 @dataclass(frozen=True)
@@ -230,36 +230,38 @@ class StepTimes:
 class EpisodeRun:
     """One episode's state, from its start joints. Each ``step`` reads in order: the controller
     decides on the current look, the arm moves (or holds, or returns), the loop looks again and
-    records the step. The episode's perturbation is staged in ``scene`` (current image ``k``
-    rendered as step ``k``) and its intrinsics error given to the controller, which otherwise
-    gets the camera's ``K``. With ``masks``, the controller sees the segmenter's masks instead
-    of the simulator's."""
+    records the step. Its images come from ``world`` (``world.World``: SAPIEN's ``PandaScene``,
+    or any other renderer or camera), where the episode's perturbation is staged (current
+    image ``k`` rendered as step ``k``); its intrinsics error is given to the controller, which
+    otherwise gets the camera's ``K``. With ``masks``, the controller sees the segmenter's
+    masks instead of the simulator's."""
 
     def __init__(
         self,
         episode: Episode,
         asset: ObjectAsset,
-        scene: PandaScene,
+        world: World,
         kinematics: PandaKinematics,
         controller: Controller,
         config: LoopConfig = DEFAULT_LOOP,
         masks: PredictedMasks | None = None,
     ) -> None:
-        self.episode, self.asset, self.scene, self.kinematics = episode, asset, scene, kinematics
+        self.episode, self.asset, self.world, self.kinematics = episode, asset, world, kinematics
         self.controller, self.config, self.masks = controller, config, masks
-        scene.stage(episode.perturbation)
-        K = scene.config.K.double().numpy()
+        world.stage(episode.perturbation)
+        K = world.config.K.double().numpy()
         intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
         controller.set_intrinsics(
-            K if intrinsics is None else intrinsics.apply(K, scene.config.image_size)
+            K if intrinsics is None else intrinsics.apply(K, world.config.image_size)
         )
         self.times = StepTimes()
         controller.reset()
-        self.target = self._segmented(scene.render(np.asarray(episode.q_target)), target=True)
+        self.target = self._segmented(world.render(np.asarray(episode.q_target)), target=True)
         self.q = np.asarray(episode.q_start, dtype=np.float64)
-        self.current = self._segmented(scene.render(self.q, 0, self._look_size()))
+        self.current = self._segmented(world.render(self.q, 0, self._look_size()))
+        self.T_world_object = np.asarray(world.T_world_object, np.float32)
         self.points = transform_points(
-            torch.from_numpy(scene.T_world_object), torch.from_numpy(asset.points)
+            torch.from_numpy(self.T_world_object), torch.from_numpy(asset.points)
         )
         self.goal = torch.from_numpy(self.target.T_world_cam)[None]
         self.views, self.step_adds = [self.target, self.current], [self._add(self.current)]
@@ -275,7 +277,7 @@ class EpisodeRun:
 
     def _look_size(self) -> int | None:
         size = self.controller.look_size() if self.config.reduced_looks else None
-        return size if size is not None and size < self.scene.config.image_size else None
+        return size if size is not None and size < self.world.config.image_size else None
 
     def _add(self, view: View) -> float:
         return float(
@@ -366,7 +368,7 @@ class EpisodeRun:
         """Record the step as ``letter`` and take the next current image at ``q``."""
         self.stages += letter
         started = time.perf_counter()
-        view = self.scene.render(self.q, len(self.views) - 1, self._look_size())
+        view = self.world.render(self.q, len(self.views) - 1, self._look_size())
         self.times.render += time.perf_counter() - started
         started = time.perf_counter()
         view = self._segmented(view)
@@ -380,7 +382,7 @@ class EpisodeRun:
         final = torch.from_numpy(self.current.T_world_cam)[None]
         rotation, translation = pose_errors(final, self.goal)
         start = torch.from_numpy(self.views[1].T_world_cam)[None]
-        T_world_object = self.scene.T_world_object
+        T_world_object = self.T_world_object
         centre = T_world_object[:3, :3] @ self.asset.center + T_world_object[:3, 3]
         return EpisodeResult(
             episode_id=self.episode.id,
@@ -416,7 +418,7 @@ def _stage_letter(command: Command) -> str:
 def run_episode(
     episode: Episode,
     asset: ObjectAsset,
-    scene: PandaScene,
+    world: World,
     kinematics: PandaKinematics,
     controller: Controller,
     config: LoopConfig = DEFAULT_LOOP,
@@ -424,7 +426,7 @@ def run_episode(
 ) -> EpisodeResult:
     """Run one episode (``EpisodeRun``); it stops on a small final move, a lost object, an
     unreachable move (even backed off) or after ``config.max_steps`` steps."""
-    run = EpisodeRun(episode, asset, scene, kinematics, controller, config, masks)
+    run = EpisodeRun(episode, asset, world, kinematics, controller, config, masks)
     for _ in range(config.max_steps):
         if status := run.step():
             return run.result(status)

@@ -1,0 +1,52 @@
+"""The camera seam: the servo loop runs on any ``World``, not only SAPIEN's scene."""
+
+import numpy as np
+
+from wbvs_lightning.recipe import View
+from wbvs_lightning.servo.controllers import OracleController
+from wbvs_lightning.servo.loop import run_episode
+from wbvs_lightning.servo.making import generate_episodes
+from wbvs_lightning.servo.world import World
+from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
+
+CAMERA = RobotSceneConfig(image_size=32)
+
+
+class PoseOnlyWorld:
+    """A world that draws nothing: the camera's pose from the arm's joints, a grey image with
+    the object as a square in its middle, and a flat depth. It counts what the loop asks."""
+
+    config = CAMERA
+
+    def __init__(self, kinematics) -> None:
+        self.kinematics = kinematics
+        self.staged, self.renders = [], []
+        self.T_world_object = np.eye(4)
+        self.T_world_object[:2, 3] = CAMERA.object_position
+
+    def stage(self, perturbation) -> None:
+        self.staged.append(perturbation)
+
+    def render(self, q, step=None, image_size=None) -> View:
+        size = image_size or self.config.image_size
+        self.renders.append((step, size))
+        mask = np.zeros((size, size), bool)
+        mask[size // 4 : 3 * size // 4, size // 4 : 3 * size // 4] = True
+        rgb = np.full((size, size, 3), 128, np.uint8)
+        depth = np.where(mask, 0.45, 0.0).astype(np.float32)
+        pose = self.kinematics.camera_pose(np.asarray(q, np.float64)).astype(np.float32)
+        return View(rgb=rgb, mask=mask, depth=depth, T_world_cam=pose)
+
+
+def test_the_loop_runs_on_a_world_that_is_not_sapien(assets, kinematics):
+    (episode,) = generate_episodes(
+        ["003_cracker_box"], {"003_cracker_box": assets[0].center}, 1, CAMERA, kinematics
+    )
+    world = PoseOnlyWorld(kinematics)
+    assert isinstance(world, World) and isinstance(PandaScene(assets[0], CAMERA), World)
+    result = run_episode(episode, assets[0], world, kinematics, OracleController())
+    assert result.status == "converged" and result.add < 1e-3
+    assert world.staged == [None]  # the episode's (absent) perturbation, once
+    # the target image first, then current image k as step k, at the camera's size
+    assert world.renders[:2] == [(None, 32), (0, 32)]
+    assert [step for step, _ in world.renders[1:]] == list(range(len(world.renders) - 1))
