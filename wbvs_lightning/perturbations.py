@@ -217,7 +217,7 @@ class Perturbation:
                 f"{where}: perturbation.kinds={kinds!r} must be a list of names"
             )
         perturbation = cls(seed=seed, distractors=distractors, **values)
-        check_perturbation(perturbation, where)
+        _check_scene_rules(perturbation, where)  # every field was read by its Field above
         if "kinds" in raw and list(raw["kinds"]) != list(perturbation.kinds):
             raise PerturbationError(
                 f"{where}: perturbation.kinds {raw['kinds']} do not match its fields "
@@ -329,7 +329,8 @@ def _build(kind: type, raw, where: str):
 
 def check_perturbation(perturbation: Perturbation, where: str = "perturbation") -> None:
     """``PerturbationError`` naming the field for a value ``SCHEMA`` does not allow or no scene
-    can stage: a light from below the table, a distractor off the table or listed twice."""
+    can stage (``_check_scene_rules``): what ``from_json`` refuses, for a perturbation built in
+    code (``save_episodes`` checks every one before it writes)."""
     SEED.read(perturbation.seed, f"{where}: perturbation.seed")
     parts = [(name, getattr(perturbation, name)) for name in ("light", "occluder", "noise")]
     parts += [("intrinsics", perturbation.intrinsics)]
@@ -338,6 +339,12 @@ def check_perturbation(perturbation: Perturbation, where: str = "perturbation") 
         if part is not None:
             for key, field in SCHEMA[type(part)].items():
                 field.read(listed(getattr(part, key)), f"{where}: {name}.{key}")
+    _check_scene_rules(perturbation, where)
+
+
+def _check_scene_rules(perturbation: Perturbation, where: str) -> None:
+    """The rules across fields: a light from below the table, a distractor off the table or
+    listed twice."""
     light = perturbation.light
     if light is not None and not light.direction[2] < -0.05:
         raise PerturbationError(

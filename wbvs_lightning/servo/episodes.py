@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from ..geometry import geodesic_angle
-from ..perturbations import Perturbation, PerturbationError
+from ..perturbations import Perturbation, PerturbationError, check_perturbation
 from ..sim.assets import is_mesh_path
 from ..sim.robot import RobotSceneConfig
 
@@ -89,7 +89,7 @@ def save_episodes(path: Path, episodes: list[Episode], scene: RobotSceneConfig) 
         if episode.perturbation is not None:
             where = f"episode {episode.id}"
             try:
-                Perturbation.from_json(episode.perturbation.to_json(), where)
+                check_perturbation(episode.perturbation, where)
             except PerturbationError as error:
                 raise EpisodeError(str(error)) from None
             _check_distractors_beside(episode, scene.object_position, where)

@@ -338,8 +338,17 @@ def make_episodes_file(
     does; ``None``: the default): new episodes, or those of ``base``, perturbed with
     ``kinds``; the count written. Every argument is checked before a mesh loads; a lock beside
     ``out`` refuses a second writer, and the file is written whole or not at all."""
-    generation = {key: value for key, value in locals().items() if key in BASE_IGNORES}
-    check_request(seed=seed, kinds=kinds, distractors=distractors, base=base, **generation)
+    check_request(
+        seed=seed,
+        kinds=kinds,
+        distractors=distractors,
+        base=base,
+        objects=objects,
+        per_object=per_object,
+        protocol=protocol,
+        baseline_deg=baseline_deg,
+        candidates=candidates,
+    )
     protocol = protocol or "hemisphere"
     per_object = PER_OBJECT if per_object is None else per_object
     candidates = CANDIDATES if candidates is None else candidates
