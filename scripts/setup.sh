@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Idempotent set-up for a fresh Debian 12/13 machine: Mesa lavapipe Vulkan (>= 23) and .venv.
+# Idempotent set-up for a fresh Debian 12/13 machine: Mesa lavapipe Vulkan (>= 23), an LLVM
+# >= 16 for Mitsuba's CPU backend (the Mitsuba world) and .venv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -35,6 +36,17 @@ install_vulkan() {
 
 mesa_ok || install_vulkan
 mesa_ok || { echo "setup: mesa-vulkan-drivers >= 23 could not be installed" >&2; exit 1; }
+
+# Dr.Jit (Mitsuba) compiles its CPU kernels with the system's libLLVM; Mesa's LLVM 15 aborts
+# on them. Debian 12 and 13 both carry libllvm19 in their main suite.
+llvm_ok() {
+    compgen -G "/usr/lib/*/libLLVM-1[6-9].so*" >/dev/null || compgen -G "/usr/lib/*/libLLVM-[2-9][0-9].so*" >/dev/null
+}
+if ! llvm_ok; then
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libllvm19 >/dev/null
+fi
+llvm_ok || { echo "setup: libllvm19 (LLVM >= 16, for Mitsuba) could not be installed" >&2; exit 1; }
 
 if [ ! -x .venv/bin/python ]; then
     python=$(command -v python3.11 || command -v python3)

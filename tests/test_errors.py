@@ -684,6 +684,27 @@ CASES = {
         ["bench-estimate", "--ckpt", "{pose}", "--rolls", "[0]"],
         "--rolls=(0,) must list numbers of copies, each at least 1",
     ),
+    "servo in an unknown world": (
+        ["servo", "--controller", "features", "--world", "blender"],
+        "--world='blender' must be one of sapien, mitsuba",
+    ),
+    "servo in the Mitsuba world with no LLVM library there": (
+        ["servo", "--controller", "features", "--world", "mitsuba"],
+        "DRJIT_LIBLLVM_PATH=/nowhere/libLLVM.so is not a file: point it at a libLLVM.so",
+        {"DRJIT_LIBLLVM_PATH": "/nowhere/libLLVM.so"},
+    ),
+    "servo in the Mitsuba world at no samples a pixel": (
+        ["servo", "--controller", "features", "--world", "mitsuba", "--mitsuba.samples", "0"],
+        "samples=0 must be 1..4096 a pixel",
+    ),
+    "bench-segment in the Mitsuba world without an episodes file": (
+        ["bench-segment", "--segmenter", "seg.ckpt", "--world", "mitsuba"],
+        "--world=mitsuba renders an episodes file's images: give --episodes",
+    ),
+    "compare-worlds of an episode the file lacks": (
+        ["compare-worlds", "--episodes", "ycb6.json", "--ids", "3", "480"],
+        "ycb6.json has no episode [480]",
+    ),
     "servo with an unknown mask source": (
         ["servo", "--controller", "features", "--masks", "drawn"],
         "masks='drawn' must be one of simulator, predicted, predicted-current",

@@ -18,23 +18,25 @@ from pathlib import Path
 import docstring_parser
 from jsonargparse import ActionConfigFile, ActionYesNo, ArgumentError, ArgumentParser
 
-from .experiments import tools
+from .experiments import bench_tools, tools
 from .experiments.lightning import LIGHTNING_COMMANDS, lightning_cli
 from .files import LockedError
 from .sim.assets import AssetError
+from .sim.mitsuba_scene import RendererMissing
 
 __all__ = ["TOOLS", "lightning_cli", "main", "tool_parser"]
 
-# command name -> tool (``experiments/tools.py``); ``python -m wbvs_lightning <name> --help``
-# shows its options
+# command name -> tool (``experiments/tools.py`` and ``bench_tools.py``);
+# ``python -m wbvs_lightning <name> --help`` shows its options
 TOOLS = {
     "preview": tools.preview,
-    "bench-data": tools.bench_data,
-    "bench-bank": tools.bench_bank,
-    "bench-train": tools.bench_train,
-    "bench-segment": tools.bench_segment,
-    "bench-estimate": tools.bench_estimate,
-    "bench-elevation": tools.bench_elevation,
+    "bench-data": bench_tools.bench_data,
+    "bench-bank": bench_tools.bench_bank,
+    "bench-train": bench_tools.bench_train,
+    "bench-segment": bench_tools.bench_segment,
+    "bench-estimate": bench_tools.bench_estimate,
+    "bench-elevation": bench_tools.bench_elevation,
+    "compare-worlds": bench_tools.compare_worlds,
     "report-training": tools.report_training,
     "servo": tools.servo,
     "make-episodes": tools.make_episodes,
@@ -143,6 +145,7 @@ USER_ERRORS = (
     FloatingPointError,
     AssetError,
     LockedError,
+    RendererMissing,
 )
 # what an interrupted command leaves on disk, and how to go on
 INTERRUPTED = {

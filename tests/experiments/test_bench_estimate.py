@@ -34,3 +34,10 @@ def test_bench_estimate_scores_every_first_step_for_each_number_of_rolls(tmp_pat
     assert all(math.isfinite(value) for value in errors["translation_m"])
     with pytest.raises(SystemExit):
         main([*arguments, "--rolls", "[0]"])
+    mitsuba = tmp_path / "mitsuba.csv"
+    main([*arguments, "--rolls", "[1]", "--world", "mitsuba", "--mitsuba.samples", "2"])
+    main([*arguments, "--rolls", "[1]", "--world", "mitsuba", "--out", str(mitsuba)])
+    in_mitsuba = pd.read_csv(mitsuba)
+    assert (
+        list(in_mitsuba["episode"]) == [0, 1] and in_mitsuba["rotation_deg"].between(0, 180).all()
+    )

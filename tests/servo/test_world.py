@@ -1,6 +1,9 @@
 """The camera seam: the servo loop runs on any ``World``, not only SAPIEN's scene."""
 
+import json
+
 import numpy as np
+import pytest
 
 from wbvs_lightning.recipe import View
 from wbvs_lightning.servo.controllers import OracleController
@@ -50,3 +53,22 @@ def test_the_loop_runs_on_a_world_that_is_not_sapien(assets, kinematics):
     # the target image first, then current image k as step k, at the camera's size
     assert world.renders[:2] == [(None, 32), (0, 32)]
     assert [step for step, _ in world.renders[1:]] == list(range(len(world.renders) - 1))
+
+
+def test_a_servo_run_in_the_mitsuba_world_records_it_and_keeps_to_it(tmp_path, base_file):
+    from wbvs_lightning.experiments.servo_run import ServoRunError, default_out, run_benchmark
+    from wbvs_lightning.sim.mitsuba_scene import PathTracing
+
+    out = tmp_path / "run"
+    tracing = PathTracing(samples=1, max_depth=2)
+    kwargs = {"progress": False, "wrist_image_size": 32}
+    summary = run_benchmark("oracle", base_file, out, world="mitsuba", tracing=tracing, **kwargs)
+    assert summary["overall"]["episodes"] == 2 and summary["overall"]["pcs_0.03"] == 1.0
+    identity = json.loads((out / "identity.json").read_text())
+    assert identity["world"] == "mitsuba" and identity["tracing"]["samples"] == 1
+    with pytest.raises(ServoRunError, match="holds another run .tracing: .* None now"):
+        run_benchmark("oracle", base_file, out, **kwargs)  # SAPIEN into the Mitsuba folder
+    with pytest.raises(ValueError, match="--world='blender' must be one of sapien, mitsuba"):
+        run_benchmark("oracle", base_file, tmp_path / "x", world="blender", **kwargs)
+    assert default_out("oracle", "ycb6.json", world="mitsuba").name == "oracle_ycb6_mitsuba"
+    assert default_out("oracle", "ycb6.json").name == "oracle_ycb6"

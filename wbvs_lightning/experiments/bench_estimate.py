@@ -12,15 +12,23 @@ from ..servo.controllers import make_controller
 from ..servo.episodes import load_episodes, resolve_episodes_path
 from ..servo.metrics import pose_errors
 from ..sim.assets import load_objects
-from ..sim.robot import PandaScene
+from ..sim.mitsuba_scene import PathTracing
+from ..sim.worlds import check_world, make_world
 
 
 def first_step_errors(
-    checkpoint: str, files: list[str], rolls: list[int], asset_root: str | None = None
+    checkpoint: str,
+    files: list[str],
+    rolls: list[int],
+    asset_root: str | None = None,
+    world: str = "sapien",
+    tracing: PathTracing = PathTracing(),
 ) -> pd.DataFrame:
     """One row per episode and ``rolls`` value: ``file``, ``episode``, ``object``, ``rolls``,
     ``rotation_deg`` and ``translation_m`` of the commanded camera from the target camera
-    (``nan`` where the stage cannot act: no depth on the object)."""
+    (``nan`` where the stage cannot act: no depth on the object), the images rendered in
+    ``world`` (``sim.worlds``)."""
+    check_world(world)
     rows = []
     controllers = {r: make_controller("ours", checkpoint, rolls=r) for r in rolls}
     look_size = next(iter(controllers.values())).look_size()  # one model: one look size
@@ -30,11 +38,13 @@ def first_step_errors(
         for controller in controllers.values():
             controller.check_camera(scene_config.fov_deg)  # as the servo tool checks it
             controller.set_intrinsics(K)
-        scenes: dict[str, PandaScene] = {}
+        scenes = {}
         for episode in episodes:
             if episode.object_id not in scenes:
                 asset = load_objects([episode.object_id], asset_root)[0]
-                scenes[episode.object_id] = PandaScene(asset, scene_config, asset_root=asset_root)
+                scenes[episode.object_id] = make_world(
+                    world, asset, scene_config, asset_root, tracing
+                )
             scene = scenes[episode.object_id]
             scene.stage(episode.perturbation)
             target = scene.render(np.asarray(episode.q_target))

@@ -1,11 +1,11 @@
 """``python -m wbvs_lightning servo``: run a controller over an episodes file into
 ``results/servo/<run>/``. The folder records its identity (controller, checkpoint and episodes
-file with their sha256, camera, loop settings); an interrupted run resumes from the episodes
-already written, and only into a folder of the same identity."""
+file with their sha256, camera, loop settings, the world unless SAPIEN); an interrupted run
+resumes from the episodes already written, and only into a folder of the same identity."""
 
 import hashlib
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 
@@ -32,6 +32,7 @@ from ..servo.episodes import (
     resolve_episodes_path,
 )
 from ..servo.loop import DEFAULT_LOOP, EpisodeResult, LoopConfig, PredictedMasks, run_episode
+from ..servo.world import World
 from ..sim.assets import (
     AssetError,
     ObjectAsset,
@@ -40,7 +41,9 @@ from ..sim.assets import (
     resolve_asset_root,
 )
 from ..sim.kinematics import PandaKinematics
-from ..sim.robot import PandaScene, RobotSceneConfig
+from ..sim.mitsuba_scene import PathTracing
+from ..sim.robot import RobotSceneConfig
+from ..sim.worlds import check_world, make_world
 from .reports.servo import append_result, read_results, save_strip, write_reports
 
 IDENTITY_FILE = "identity.json"
@@ -69,13 +72,19 @@ def checkpoint_run_name(checkpoint: str | Path) -> str:
 
 
 def default_out(
-    controller: str, episodes_file: str | Path, checkpoint=None, masks: str = "simulator"
+    controller: str,
+    episodes_file: str | Path,
+    checkpoint=None,
+    masks: str = "simulator",
+    world: str = "sapien",
 ) -> Path:
-    """``results/servo/<controller>[_<checkpoint's run name>]_<episodes stem>[_<masks>]``
-    (the masks' source unless the simulator's)."""
+    """``results/servo/<controller>[_<checkpoint's run name>]_<episodes stem>[_<masks>][_<world>]``
+    (the masks' source unless the simulator's, the world unless SAPIEN)."""
     run = f"_{checkpoint_run_name(checkpoint)}" if checkpoint is not None else ""
     source = "" if masks == "simulator" else f"_{masks}"
-    return Path("results/servo") / f"{controller}{run}_{Path(episodes_file).stem}{source}"
+    renderer = "" if world == "sapien" else f"_{world}"
+    stem = Path(episodes_file).stem
+    return Path("results/servo") / f"{controller}{run}_{stem}{source}{renderer}"
 
 
 def check_identity(out: Path, identity: dict) -> None:
@@ -118,6 +127,8 @@ def run_benchmark(
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
+    world: str = "sapien",
+    tracing: PathTracing = PathTracing(),
 ) -> dict:
     """Run every episode (of ``objects``, default all) not yet in ``out/episodes.csv`` with the
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
@@ -126,9 +137,11 @@ def run_benchmark(
     ``predicted-current``: the target keeps its given mask). Everything is checked before the
     first episode runs; the folder is locked while the run writes into it (a second run into it
     stops, naming the first's process). ``match_light``, ``rolls`` and ``min_visible``: the
-    learned stage's (``make_controller``)."""
+    learned stage's (``make_controller``). ``world``: the renderer of the episodes
+    (``sim.worlds``), Mitsuba's rendering as ``tracing`` says."""
     check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
     check_min_visible(min_visible)
+    check_world(world)
     if wrist_image_size is not None and not 16 <= wrist_image_size <= 2048:
         raise ValueError(f"--wrist_image_size={wrist_image_size} must be 16..2048 px")
     predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
@@ -160,6 +173,8 @@ def run_benchmark(
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
         identity |= {"masks": predicted.source, "segmenter": str(segmenter)}
         identity["segmenter_sha256"] = sha256_of(Path(segmenter))
+    if world != "sapien":  # (a SAPIEN folder records no such keys, as those from before)
+        identity |= {"world": world, "tracing": asdict(tracing)}
     kinematics = PandaKinematics()
     check_joints(episodes, kinematics)
     with exclusive_lock(out / LOCK_FILE, f"the servo folder {out}"):
@@ -172,7 +187,13 @@ def run_benchmark(
         bar = tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True)
         stripped = first_of_each_object(episodes, strips)
         for episode, result in run_episodes(
-            bar, assets, scene_config, kinematics, controller, loop, predicted, asset_root
+            bar,
+            assets,
+            lambda asset: make_world(world, asset, scene_config, asset_root, tracing),
+            kinematics,
+            controller,
+            loop,
+            predicted,
         ):
             append_result(csv_path, result)
             if episode.id in stripped:
@@ -251,22 +272,21 @@ def first_of_each_object(episodes: list[Episode], count: int) -> set[int]:
 def run_episodes(
     episodes: Iterable[Episode],
     assets: dict[str, ObjectAsset],
-    scene_config: RobotSceneConfig,
+    world_of: Callable[[ObjectAsset], World],
     kinematics: PandaKinematics,
     controller: Controller,
     loop: LoopConfig,
     masks: PredictedMasks | None,
-    asset_root: str | None,
 ) -> Iterator[tuple[Episode, EpisodeResult]]:
-    """Each episode and its result (``assets``: by object id), one SAPIEN scene per object,
-    built on its first episode (``asset_root``: where the distractors' meshes are)."""
-    scenes: dict[str, PandaScene] = {}
+    """Each episode and its result (``assets``: by object id), one world per object
+    (``world_of``), built on its first episode."""
+    worlds: dict[str, World] = {}
     for episode in episodes:
         asset = assets[episode.object_id]
-        scene = scenes.setdefault(
-            episode.object_id, PandaScene(asset, scene_config, asset_root=asset_root)
-        )
-        yield episode, run_episode(episode, asset, scene, kinematics, controller, loop, masks)
+        if episode.object_id not in worlds:
+            worlds[episode.object_id] = world_of(asset)
+        world = worlds[episode.object_id]
+        yield episode, run_episode(episode, asset, world, kinematics, controller, loop, masks)
 
 
 __all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark"]

@@ -4,25 +4,14 @@ is set here once, and every tool takes ``--config <yaml>`` and ``--print_config`
 its options, calls what it drives (a benchmark, a report, the servo loop, the episode maker)
 and prints what it made; the work itself lives with what it drives."""
 
-import json
 from pathlib import Path
-
-import pandas as pd
-import torch
 
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
-from ..files import check_writable
-from ..masks import MaskPredictor
 from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M, MIN_VISIBLE_SHARE
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
 from ..servo.making import make_episodes_file, perturbation_kinds
-from ..sim.clutter import ClutterConfig
-from . import bench_data as data_benchmark
-from . import bench_elevation as elevation_benchmark
-from . import bench_estimate as estimate_benchmark
-from . import bench_segment as segment_benchmark
-from .bench_train import compare_variants, measure_fit
+from ..sim.mitsuba_scene import PathTracing
 from .preview import save_contact_sheet
 from .reports import copy_sweep_index, markdown_table, sweep_table
 from .reports.servo import compare_runs
@@ -51,189 +40,6 @@ def preview(
     """
     saved = save_contact_sheet(out, objects, asset_root, image_size, pairs_per_object, seed)
     print(f"saved {saved}")
-
-
-def bench_data(
-    sizes: list[int] = [224, 128],  # noqa: B006 (never mutated; the signature is the CLI)
-    objects: list[str] = ["003_cracker_box", "006_mustard_bottle"],  # noqa: B006
-    pairs: int = 64,
-    workers: list[int] = [0, 2],  # noqa: B006
-    views_per_object: int = 64,
-) -> None:
-    """Print rendered pairs per second, online and from a bank.
-
-    Args:
-        sizes: image sizes (px) measured.
-        objects: YCB ids rendered.
-        pairs: pairs drawn per measurement.
-        workers: DataLoader worker counts measured.
-        views_per_object: size of the measured bank.
-    """
-    data_benchmark.run(sizes, objects, pairs, workers, views_per_object)
-
-
-def bench_bank(
-    fit_args: list[str] = [],  # noqa: B006
-    workers: list[int] = [1, 2],  # noqa: B006
-) -> None:
-    """Print how long a fit's train and val banks take to build in a fresh temporary cache,
-    with each count of ``data.bank_workers``, and their files' digests (the same for every
-    count: each view is seeded alone).
-
-    Args:
-        fit_args: the fit's LightningCLI arguments, given after ``--``
-            (``bench-bank --workers 1 2 -- -c sweeps/centering.yaml``).
-        workers: the worker counts measured, in turn.
-    """
-    if not fit_args:
-        raise ValueError(
-            "bench-bank needs the fit's arguments after -- (e.g. -- -c sweeps/centering.yaml)"
-        )
-    if min(workers, default=0) < 1:
-        raise ValueError(f"--workers {workers} must name counts of at least 1")
-    rows = data_benchmark.time_bank_builds(fit_args, workers)
-    if len({(row["train_digest"], row["val_digest"]) for row in rows}) > 1:
-        raise RuntimeError("the worker counts built different banks: report this as a bug")
-
-
-def bench_train(
-    fit_args: list[str] = [],  # noqa: B006
-    steps: int = 20,
-    variants: Path | None = None,
-    threads: int | None = None,
-    interop_threads: int | None = None,
-    json_out: Path | None = None,
-) -> None:
-    """Print training pairs per second: data only, model only, end to end.
-
-    Args:
-        fit_args: the fit's LightningCLI arguments, given after ``--``
-            (``bench-train --steps 20 -- -c sweeps/centering.yaml --data.batch_size=64``).
-        steps: optimiser steps measured.
-        variants: YAML of ``label: {overrides: [...], threads: N, interop_threads: N}``; each
-            is measured in its own process and one table compares them.
-        threads: ``torch.set_num_threads``.
-        interop_threads: ``torch.set_num_interop_threads``.
-        json_out: also write the rates here.
-    """
-    if not fit_args:
-        raise ValueError(
-            "bench-train needs the fit's arguments after -- (e.g. -- -c sweeps/centering.yaml)"
-        )
-    if variants is not None:
-        print(compare_variants(variants, fit_args, steps))
-        return
-    rates = measure_fit(fit_args, steps, threads, interop_threads)
-    print(
-        f"device={rates['device']} image_size={rates['image_size']} batch={rates['batch']} "
-        f"threads={rates['threads']}/{rates['interop_threads']}"
-    )
-    for key in ("data_only", "model_only", "end_to_end"):
-        print(f"  {key:<11} {rates[key]:8.1f} pairs/s  {2 * rates[key]:8.1f} img/s")
-    if json_out is not None:
-        json_out.write_text(json.dumps(rates))
-
-
-def bench_segment(
-    *,
-    segmenter: str,
-    images: int = 120,
-    seed: int = 1000,
-    clutter: ClutterConfig = ClutterConfig(),
-    asset_root: str | None = None,
-    out: Path | None = None,
-) -> None:
-    """Print a segmenter's IoU per object and time per mask as the servo loop uses it.
-
-    Args:
-        segmenter: checkpoint of fit -c sweeps/segment.yaml.
-        images: fresh cluttered renders (image i shows object i mod objects).
-        seed: their stream (the banks' seeds are drawn from data.seed: another stream).
-        clutter: how they are drawn (default: the servo camera's 384 px, the banks' odds).
-        asset_root: folder of the YCB meshes.
-        out: also write the figures there as JSON.
-    """
-    if images < 1:
-        raise ValueError(f"--images={images} must be at least 1")
-    predictor = MaskPredictor.load(segmenter)
-    figures = segment_benchmark.measure(predictor, images, seed, clutter, asset_root)
-    formats = {"IoU": "{:.3f}", "found nowhere": "{:.2f}"}
-    print(markdown_table(segment_benchmark.per_object(figures), formats, index=False))
-    print(
-        f"{images} images at {clutter.image_size} px: {figures['ms_per_mask']:.1f} ms per mask "
-        f"(median; mean {figures['ms_per_mask_mean']:.1f}), {torch.get_num_threads()} threads"
-    )
-    if out is not None:
-        check_writable(out.parent, "--out")
-        out.write_text(json.dumps(figures, indent=1))
-        print(f"wrote {out}")
-
-
-def bench_estimate(
-    *,
-    ckpt: str,
-    episodes: tuple[str, ...] = ("ycb6.json",),
-    rolls: tuple[int, ...] = (1, 8),
-    asset_root: str | None = None,
-    out: Path | None = None,
-) -> None:
-    """Print the learned stage's one-shot estimate error (its first coarse step in every
-    episode) per object, for each number of rolled copies.
-
-    Args:
-        ckpt: checkpoint of an ours fit run.
-        episodes: episodes JSONs (or packaged names).
-        rolls: the rolled copies of the current view to average over (1: one estimate).
-        asset_root: folder of the YCB meshes.
-        out: also write every episode's errors there as CSV.
-    """
-    if not rolls or min(rolls) < 1:
-        raise ValueError(f"--rolls={rolls} must list numbers of copies, each at least 1")
-    errors = estimate_benchmark.first_step_errors(ckpt, list(episodes), list(rolls), asset_root)
-    formats = {"median deg": "{:.1f}", "< 10 deg": "{:.2f}", "< 20 deg": "{:.2f}"}
-    print(markdown_table(estimate_benchmark.summary(errors), formats, index=False))
-    save_table(errors, out)
-
-
-def bench_elevation(
-    *,
-    ckpt: str,
-    objects: list[str] = DEFAULT_OBJECTS,
-    bands_deg: tuple[tuple[float, float], ...] = elevation_benchmark.BANDS_DEG,
-    pairs: int = 30,
-    image_size: int = 384,
-    seed: int = 0,
-    asset_root: str | None = None,
-    out: Path | None = None,
-) -> None:
-    """Print the learned stage's median one-shot rotation error per object and camera
-    elevation band (pairs of the object alone, 15-35 deg apart in azimuth, any roll).
-
-    Args:
-        ckpt: checkpoint of an ours fit run.
-        objects: YCB ids or mesh files.
-        bands_deg: elevation bands (low, high), degrees above the table; both cameras of a
-            pair lie in one band.
-        pairs: pairs per object and band.
-        image_size: px of the renders (the servo camera's field of view, 45 deg).
-        seed: the pairs' seed.
-        asset_root: folder of the YCB meshes.
-        out: also write every pair's error there as CSV.
-    """
-    errors = elevation_benchmark.elevation_errors(
-        ckpt, objects, tuple(tuple(band) for band in bands_deg), pairs, image_size, seed, asset_root
-    )
-    table = elevation_benchmark.median_table(errors)
-    print(markdown_table(table, {band: "{:.1f}" for band in table.columns}))
-    save_table(errors, out)
-
-
-def save_table(frame: pd.DataFrame, out: Path | None) -> None:
-    """Write ``frame`` as CSV to ``out`` (``--out``), if one was given."""
-    if out is not None:
-        check_writable(out.parent, "--out")
-        frame.to_csv(out, index=False)
-        print(f"wrote {out}")
 
 
 def report_training(
@@ -269,6 +75,8 @@ def servo(
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
+    world: str = "sapien",
+    mitsuba: PathTracing = PathTracing(),
 ) -> None:
     """Closed-loop servo benchmark of a controller over an episodes file.
 
@@ -296,8 +104,11 @@ def servo(
             centred model only).
         min_visible: the learned stage does not act on a look showing less than this share of
             the object's apparent size in the target image (mostly hidden; 0: it always acts).
+        world: the renderer of the episodes: sapien (everything was trained on it) or mitsuba
+            (a path tracer, a test domain only; docs/servo.md).
+        mitsuba: how the mitsuba world renders (samples a pixel, bounces, the light's size).
     """
-    out = out or default_out(controller, episodes, ckpt, masks)
+    out = out or default_out(controller, episodes, ckpt, masks, world)
     run_benchmark(
         controller,
         episodes,
@@ -315,6 +126,8 @@ def servo(
         match_light=match_light,
         rolls=rolls,
         min_visible=min_visible,
+        world=world,
+        tracing=mitsuba,
     )
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (identity.json, episodes.csv, summary.json, table.md, pcs.png, strips)")
