@@ -684,6 +684,10 @@ CASES = {
         ["bench-estimate", "--ckpt", "{pose}", "--rolls", "[0]"],
         "--rolls=(0,) must list numbers of copies, each at least 1",
     ),
+    "servo with an appearance agreement of 1": (
+        ["servo", "--controller", "features", "--loop.agree_ncc", "1"],
+        "agree_ncc=1.0 must lie in [0, 1) (0: no check)",
+    ),
     "servo in an unknown world": (
         ["servo", "--controller", "features", "--world", "blender"],
         "--world='blender' must be one of sapien, mitsuba",

@@ -7,8 +7,9 @@ import pytest
 
 from wbvs_lightning.recipe import View
 from wbvs_lightning.servo.controllers import OracleController
-from wbvs_lightning.servo.loop import run_episode
+from wbvs_lightning.servo.loop import LoopConfig, run_episode
 from wbvs_lightning.servo.making import generate_episodes
+from wbvs_lightning.servo.metrics import appearance_agreement
 from wbvs_lightning.servo.world import World
 from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
 
@@ -72,3 +73,49 @@ def test_a_servo_run_in_the_mitsuba_world_records_it_and_keeps_to_it(tmp_path, b
         run_benchmark("oracle", base_file, tmp_path / "x", world="blender", **kwargs)
     assert default_out("oracle", "ycb6.json", world="mitsuba").name == "oracle_ycb6_mitsuba"
     assert default_out("oracle", "ycb6.json").name == "oracle_ycb6"
+
+
+def test_appearance_agreement_known_values():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (40, 40, 3), dtype=np.uint8)
+    mask = np.zeros((40, 40), bool)
+    mask[5:35, 5:35] = True
+    assert appearance_agreement(rgb, mask, rgb, mask) == pytest.approx(1.0)
+    relit = np.clip(0.5 * rgb.astype(float) + 20, 0, 255).astype(np.uint8)  # gain and offset
+    assert appearance_agreement(rgb, mask, relit, mask) > 0.99
+    assert appearance_agreement(rgb, mask, 255 - rgb, mask) == pytest.approx(-1.0, abs=1e-6)
+    other = rng.integers(0, 256, (40, 40, 3), dtype=np.uint8)
+    assert abs(appearance_agreement(rgb, mask, other, mask)) < 0.15
+    tiny = np.zeros_like(mask)
+    tiny[0:7, 0:7] = True  # 49 shared pixels: too few
+    assert appearance_agreement(rgb, tiny, rgb, tiny) == -np.inf
+    flat = np.full_like(rgb, 90)
+    assert appearance_agreement(flat, mask, flat + 30, mask) == 1.0  # both without texture
+    assert appearance_agreement(flat, mask, rgb, mask) == 0.0
+    half = rgb[::2, ::2]  # another size: resized to the first image's
+    assert appearance_agreement(half, mask[::2, ::2], rgb, mask) > 0.5
+
+
+class OtherSideWorld(PoseOnlyWorld):
+    """The object textured; every current image shows it with another texture, as the far
+    side of an object that looks alike from two sides would."""
+
+    def render(self, q, step=None, image_size=None) -> View:
+        view = super().render(q, step, image_size)
+        rng = np.random.default_rng(0 if step is None else 1)
+        rgb = rng.integers(0, 256, view.rgb.shape, dtype=np.uint8)
+        return View(rgb=rgb, mask=view.mask, depth=view.depth, T_world_cam=view.T_world_cam)
+
+
+def test_an_end_on_an_image_that_disagrees_is_uncertain_not_converged(assets, kinematics):
+    (episode,) = generate_episodes(
+        ["003_cracker_box"], {"003_cracker_box": assets[0].center}, 1, CAMERA, kinematics
+    )
+    world = OtherSideWorld(kinematics)
+    result = run_episode(episode, assets[0], world, kinematics, OracleController())
+    assert result.status == "uncertain" and result.add < 1e-3  # there, but the image says not
+    unchecked = LoopConfig(agree_ncc=0.0)
+    result = run_episode(episode, assets[0], world, kinematics, OracleController(), unchecked)
+    assert result.status == "converged"
+    with pytest.raises(ValueError, match="agree_ncc=1.0 must lie in"):
+        LoopConfig(agree_ncc=1.0)

@@ -14,7 +14,7 @@ from ..sim.assets import ObjectAsset
 from ..sim.kinematics import PandaKinematics
 from .controllers import Command, Controller
 from .episodes import Episode
-from .metrics import add_metric, add_s_metric, pose_errors, strict_success
+from .metrics import add_metric, add_s_metric, appearance_agreement, pose_errors, strict_success
 from .world import World
 
 
@@ -35,7 +35,11 @@ class LoopConfig:
     With ``reduced_looks``, a current image that only a learned coarse stage reads is taken at
     that stage's own resolution (``Controller.look_size``: its training renders' size) where
     that is below the camera's, as a camera's lower-resolution mode; the target image and
-    every other current image have the camera's resolution."""
+    every other current image have the camera's resolution. An episode the controller ends
+    is ``converged`` only where the object's whole appearance in the last image agrees with
+    the target image's (``metrics.appearance_agreement`` at least ``agree_ncc``), else
+    ``uncertain``: a fine stage's matches can agree on the wrong side of a symmetric-looking
+    object (0 turns the check off)."""
 
     max_steps: int = 30
     coarse_gain: float = 1.0
@@ -47,6 +51,7 @@ class LoopConfig:
     hold_steps: int = 5
     returns: int = 2
     reduced_looks: bool = True
+    agree_ncc: float = 0.75
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:
@@ -64,6 +69,8 @@ class LoopConfig:
             raise ValueError(f"hold_steps={self.hold_steps} must be >= 0")
         if self.returns < 0:
             raise ValueError(f"returns={self.returns} must be >= 0")
+        if not 0 <= self.agree_ncc < 1:
+            raise ValueError(f"agree_ncc={self.agree_ncc} must lie in [0, 1) (0: no check)")
 
     def gain(self, stage: str) -> float:
         return self.fine_gain if stage == "fine" else self.coarse_gain
@@ -122,7 +129,7 @@ class EpisodeResult:
     episode_id: int
     object_id: str
     controller: str
-    status: str  # converged | max_steps | ik_failed | lost_object
+    status: str  # converged | uncertain | max_steps | ik_failed | lost_object
     steps: int
     add: float  # metres, at the pose where the episode ended (failures included)
     add_s: float  # metres, the symmetric ADD (nearest model point)
@@ -342,7 +349,17 @@ class EpisodeRun:
             float(translation[0]) < self.config.stop_translation_m
             and math.degrees(float(rotation[0])) < self.config.stop_rotation_deg
         )
-        return "converged" if command.final and small and fraction == 1 else None
+        if not (command.final and small and fraction == 1):
+            return None
+        return "converged" if self._agrees() else "uncertain"
+
+    def _agrees(self) -> bool:
+        """Whether the last image shows the object as the target image does, as a whole."""
+        if self.config.agree_ncc == 0:
+            return True
+        current, target = self.current, self.target
+        agreement = appearance_agreement(current.rgb, current.mask, target.rgb, target.mask)
+        return agreement >= self.config.agree_ncc
 
     def _solve(self, command: Command) -> tuple[np.ndarray, float] | None:
         started = time.perf_counter()

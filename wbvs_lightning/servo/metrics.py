@@ -84,3 +84,35 @@ def pcs(add: np.ndarray, eps: float | np.ndarray) -> np.ndarray | float:
         (add[None, :] < eps_array[:, None]).mean(axis=1) if len(add) else np.zeros(len(eps_array))
     )
     return float(shares[0]) if np.ndim(eps) == 0 else shares
+
+
+MIN_SHARED_PX = 64  # fewer object pixels in both images than this: too few to tell
+FLAT_GREY = 0.5  # grey levels: a spread below this is a surface without texture
+
+
+def appearance_agreement(
+    rgb_a: np.ndarray, mask_a: np.ndarray, rgb_b: np.ndarray, mask_b: np.ndarray
+) -> float:
+    """Normalised cross-correlation of two uint8 RGB images' grey levels ``(H, W, 3)`` over the
+    object pixels both bool masks ``(H, W)`` hold: 1 where the object looks the same up to a
+    gain and an offset (a changed light), near 0 where another side of it is seen; ``-inf``
+    where they share fewer than ``MIN_SHARED_PX`` pixels; 1 where both are flat there (no
+    texture to tell them apart), 0 where one alone is. Image ``b`` is resized to ``a``'s
+    size where they differ."""
+    if rgb_b.shape != rgb_a.shape:
+        import cv2
+
+        size = (rgb_a.shape[1], rgb_a.shape[0])
+        rgb_b = cv2.resize(rgb_b, size, interpolation=cv2.INTER_AREA)
+        mask_b = cv2.resize(mask_b.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+    shared = mask_a & mask_b
+    if shared.sum() < MIN_SHARED_PX:
+        return -np.inf
+    weights = np.array([0.299, 0.587, 0.114])
+    a = rgb_a[shared].astype(np.float64) @ weights
+    b = rgb_b[shared].astype(np.float64) @ weights
+    a, b = a - a.mean(), b - b.mean()
+    spread_a, spread_b = np.sqrt((a * a).mean()), np.sqrt((b * b).mean())
+    if min(spread_a, spread_b) < FLAT_GREY:  # no texture to compare: alike if both are flat
+        return 1.0 if max(spread_a, spread_b) < FLAT_GREY else 0.0
+    return float((a * b).mean() / (spread_a * spread_b))

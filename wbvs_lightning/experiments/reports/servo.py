@@ -136,6 +136,7 @@ def _block(selected: list[dict]) -> dict:
         "ik_failed": sum(r["status"] == "ik_failed" for r in selected),
         "lost_object": sum(r["status"] == "lost_object" for r in selected),
         "converged": sum(r["status"] == "converged" for r in selected),
+        "uncertain": sum(r["status"] == "uncertain" for r in selected),
         "render_ms": per_step["render"],
         "segment_ms": per_step["segment"],
         "estimate_ms": per_step["estimate"],
