@@ -29,8 +29,6 @@ from ..perturbations import (
     SCENE_AMBIENT,
     SCENE_DIRECTIONAL,
     SCENE_LIGHT_DIRECTION,
-    TABLE_X,
-    TABLE_Y,
     LightChange,
     Occluder,
     Perturbation,
@@ -41,7 +39,7 @@ from ..perturbations import (
 from ..recipe import View
 from .assets import AssetError, ObjectAsset, load_objects
 from .kinematics import PandaKinematics
-from .props import TABLE_COLOR, TABLE_THICKNESS_M
+from .props import TABLE_COLOR, table_box
 from .robot import RobotSceneConfig
 
 VARIANT = "llvm_ad_rgb"  # vectorised on the CPU; its ray casts give the mask and depth
@@ -178,12 +176,7 @@ class MitsubaScene:
         )
 
     def _build_table(self):
-        centre = [
-            (TABLE_X[0] + TABLE_X[1]) / 2,
-            (TABLE_Y[0] + TABLE_Y[1]) / 2,
-            -TABLE_THICKNESS_M / 2,
-        ]
-        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_THICKNESS_M / 2]
+        centre, half = table_box()
         transform = np.diag([*half, 1.0])
         transform[:3, 3] = centre
         return self.mi.load_dict(
@@ -204,14 +197,8 @@ class MitsubaScene:
         self.perturbation = perturbation
         self._renders = 0
         distractors = [] if perturbation is None else perturbation.distractors
-        assets = (
-            {
-                a.object_id: a
-                for a in load_objects(sorted({d.object_id for d in distractors}), self.asset_root)
-            }
-            if distractors
-            else {}
-        )
+        ids = sorted({d.object_id for d in distractors})
+        assets = {a.object_id: a for a in load_objects(ids, self.asset_root)} if ids else {}
         self._distractors = [self._mesh(assets[d.object_id], d.transform()) for d in distractors]
 
     def render(self, q: np.ndarray, step: int | None = None, image_size: int | None = None) -> View:

@@ -110,14 +110,20 @@ def ensure_render_environment() -> None:
             ) from error
 
 
+def table_box() -> tuple[list[float], list[float]]:
+    """The table's box: its centre and half sizes (m, world frame; its top at z = 0)."""
+    centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, -TABLE_THICKNESS_M / 2]
+    half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_THICKNESS_M / 2]
+    return centre, half
+
+
 def add_table(scene, color: tuple[float, float, float] = TABLE_COLOR):
     """The table (``TABLE_X`` x ``TABLE_Y``, its top at z = 0) as a kinematic entity, and its
     render material (to recolour it)."""
     import sapien
 
     material = sapien.render.RenderMaterial(base_color=[*color, 1.0])
-    centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, -TABLE_THICKNESS_M / 2]
-    half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_THICKNESS_M / 2]
+    centre, half = table_box()
     builder = scene.create_actor_builder()
     builder.add_box_visual(sapien.Pose(centre), half_size=half, material=material)
     return builder.build_kinematic(name="table"), material
