@@ -11,9 +11,8 @@ import torch
 from ..servo.controllers import make_controller
 from ..servo.episodes import load_episodes, resolve_episodes_path
 from ..servo.metrics import pose_errors
-from ..sim.assets import load_objects
 from ..sim.mitsuba_scene import PathTracing
-from ..sim.worlds import check_world, make_world
+from ..sim.worlds import check_world, world_per_object
 
 
 def first_step_errors(
@@ -38,14 +37,9 @@ def first_step_errors(
         for controller in controllers.values():
             controller.check_camera(scene_config.fov_deg)  # as the servo tool checks it
             controller.set_intrinsics(K)
-        scenes = {}
+        world_of = world_per_object(world, scene_config, asset_root, tracing)
         for episode in episodes:
-            if episode.object_id not in scenes:
-                asset = load_objects([episode.object_id], asset_root)[0]
-                scenes[episode.object_id] = make_world(
-                    world, asset, scene_config, asset_root, tracing
-                )
-            scene = scenes[episode.object_id]
+            scene = world_of(episode.object_id)
             scene.stage(episode.perturbation)
             target = scene.render(np.asarray(episode.q_target))
             current = scene.render(np.asarray(episode.q_start), 0, look_size)

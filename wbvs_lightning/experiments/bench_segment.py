@@ -14,7 +14,7 @@ from ..servo.episodes import load_episodes, resolve_episodes_path
 from ..sim.assets import load_objects
 from ..sim.clutter import ClutterConfig, ClutterRenderer
 from ..sim.mitsuba_scene import PathTracing
-from ..sim.worlds import check_world, make_world
+from ..sim.worlds import world_per_object
 
 
 def measure(
@@ -48,18 +48,14 @@ def measure_episodes(
     """Each episode's target and start image (under its perturbation) rendered in ``world``
     (``sim.worlds``), scored against the world's own mask of the object; ``score``'s
     figures."""
-    check_world(world)
     episodes, config = load_episodes(resolve_episodes_path(episodes_file), None)
+    world_of = world_per_object(world, config, asset_root, tracing)
     shown = sorted({e.object_id for e in episodes})
     predictor.check_objects(shown, f"the objects of {episodes_file}")
-    worlds = {}
 
     def shots() -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         for episode in episodes:
-            if episode.object_id not in worlds:
-                asset = load_objects([episode.object_id], asset_root)[0]
-                worlds[episode.object_id] = make_world(world, asset, config, asset_root, tracing)
-            scene = worlds[episode.object_id]
+            scene = world_of(episode.object_id)
             scene.stage(episode.perturbation)
             which = predictor.objects.index(episode.object_id)
             for q, step in ((episode.q_target, None), (episode.q_start, 0)):

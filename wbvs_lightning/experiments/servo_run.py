@@ -43,7 +43,7 @@ from ..sim.assets import (
 from ..sim.kinematics import PandaKinematics
 from ..sim.mitsuba_scene import PathTracing
 from ..sim.robot import RobotSceneConfig
-from ..sim.worlds import check_world, make_world
+from ..sim.worlds import check_world, world_per_object
 from .reports.servo import append_result, read_results, save_strip, write_reports
 
 IDENTITY_FILE = "identity.json"
@@ -189,7 +189,7 @@ def run_benchmark(
         for episode, result in run_episodes(
             bar,
             assets,
-            lambda asset: make_world(world, asset, scene_config, asset_root, tracing),
+            world_per_object(world, scene_config, asset_root, tracing),
             kinematics,
             controller,
             loop,
@@ -272,21 +272,22 @@ def first_of_each_object(episodes: list[Episode], count: int) -> set[int]:
 def run_episodes(
     episodes: Iterable[Episode],
     assets: dict[str, ObjectAsset],
-    world_of: Callable[[ObjectAsset], World],
+    world_of: Callable[[str], World],
     kinematics: PandaKinematics,
     controller: Controller,
     loop: LoopConfig,
     masks: PredictedMasks | None,
 ) -> Iterator[tuple[Episode, EpisodeResult]]:
-    """Each episode and its result (``assets``: by object id), one world per object
-    (``world_of``), built on its first episode."""
-    worlds: dict[str, World] = {}
+    """Each episode and its result (``assets``: by object id), in the world ``world_of`` gives
+    for its object (``sim.worlds.world_per_object``)."""
     for episode in episodes:
-        asset = assets[episode.object_id]
-        if episode.object_id not in worlds:
-            worlds[episode.object_id] = world_of(asset)
-        world = worlds[episode.object_id]
-        yield episode, run_episode(episode, asset, world, kinematics, controller, loop, masks)
+        world = world_of(episode.object_id)
+        yield (
+            episode,
+            run_episode(
+                episode, assets[episode.object_id], world, kinematics, controller, loop, masks
+            ),
+        )
 
 
 __all__ = ["EpisodeError", "ServoRunError", "default_out", "run_benchmark"]

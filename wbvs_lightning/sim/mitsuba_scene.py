@@ -142,7 +142,6 @@ class MitsubaScene:
         self.asset_root = asset_root
         self.kinematics = PandaKinematics(urdf_path)
         self.mi = import_mitsuba()
-        self._meshes: dict[str, object] = {}  # object id -> loaded textured mesh (object frame)
         self._object = self._mesh(asset, self.T_world_object)
         self._table = self._build_table()
         self.perturbation: Perturbation | None = None
@@ -151,10 +150,8 @@ class MitsubaScene:
 
     @property
     def T_world_object(self) -> np.ndarray:
-        """The object's frame: on the table at ``object_position``, unrotated."""
-        transform = np.eye(4, dtype=np.float32)
-        transform[:2, 3] = self.config.object_position
-        return transform
+        """The object's frame (``RobotSceneConfig.T_world_object``)."""
+        return self.config.T_world_object
 
     def _mesh(self, asset: ObjectAsset, T_world_object: np.ndarray):
         folder = Path(asset.mesh_path).parent

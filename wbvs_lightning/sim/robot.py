@@ -64,6 +64,14 @@ class RobotSceneConfig:
     def K(self) -> torch.Tensor:
         return intrinsics_from_fov(math.radians(self.fov_deg), self.image_size, self.image_size)
 
+    @property
+    def T_world_object(self) -> np.ndarray:
+        """``(4, 4)`` float32: the object's frame, on the table at ``object_position``,
+        unrotated."""
+        transform = np.eye(4, dtype=np.float32)
+        transform[:2, 3] = self.object_position
+        return transform
+
     def with_image_size(self, image_size: int | None) -> "RobotSceneConfig":
         return self if image_size is None else replace(self, image_size=image_size)
 
@@ -90,10 +98,8 @@ class PandaScene:
 
     @property
     def T_world_object(self) -> np.ndarray:
-        """The object's frame: on the table at ``object_position``, unrotated."""
-        transform = np.eye(4, dtype=np.float32)
-        transform[:2, 3] = self.config.object_position
-        return transform
+        """The object's frame (``RobotSceneConfig.T_world_object``)."""
+        return self.config.T_world_object
 
     def _build(self) -> None:
         ensure_render_environment()

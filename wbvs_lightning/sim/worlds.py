@@ -3,8 +3,10 @@ rasteriser (``robot.PandaScene``, the renderer everything was trained on) or Mit
 tracer (``mitsuba_scene.MitsubaScene``, a test domain only)."""
 
 import os
+from collections.abc import Callable
+from functools import cache
 
-from .assets import ObjectAsset
+from .assets import ObjectAsset, load_objects
 from .mitsuba_scene import MitsubaScene, PathTracing, import_mitsuba
 from .robot import PandaScene, RobotSceneConfig
 
@@ -32,3 +34,21 @@ def make_world(
     if kind == "sapien":
         return PandaScene(asset, config, asset_root=asset_root)
     return MitsubaScene(asset, config, tracing, asset_root=asset_root)
+
+
+def world_per_object(
+    kind: str,
+    config: RobotSceneConfig,
+    asset_root: str | os.PathLike | None = None,
+    tracing: PathTracing = PathTracing(),
+) -> Callable[[str], PandaScene | MitsubaScene]:
+    """Object id -> the world of ``kind`` showing it, built on its first request (one world
+    per object, as a scene is costly to build)."""
+    check_world(kind)
+
+    @cache
+    def world(object_id: str) -> PandaScene | MitsubaScene:
+        asset = load_objects([object_id], asset_root)[0]
+        return make_world(kind, asset, config, asset_root, tracing)
+
+    return world
