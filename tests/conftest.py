@@ -46,3 +46,27 @@ def segmenter_checkpoint(tmp_path_factory):
     from tests.segmenter import fit_segmenter
 
     return fit_segmenter(tmp_path_factory.mktemp("segmenter"))
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory):
+    """A tiny run of the main job (``tests/fixtures/tiny.yaml``): its last checkpoint."""
+    from tests.test_cli import fit
+
+    run = fit(tmp_path_factory.mktemp("run"))
+    return run / "checkpoints" / "last.ckpt"
+
+
+@pytest.fixture(scope="session")
+def learnt_segmenter(tmp_path_factory):
+    """A tiny segmenter trained long enough to find the cracker box on a plain background."""
+    from tests.segmenter import fit_segmenter
+
+    return fit_segmenter(
+        tmp_path_factory.mktemp("learnt"),
+        "--trainer.max_steps=150",
+        "--data.train_images=32",
+        "--data.clutter.distractors=[0, 1]",
+        "--data.clutter.table_probability=0",
+        "--model.init_args.optimizer.init_args.lr=0.01",
+    )

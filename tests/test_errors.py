@@ -793,10 +793,12 @@ def test_debug_keeps_the_traceback(tmp_path):
 
 
 def test_the_errors_page_lists_every_case():
+    from tests.servo.test_api import SERVO_CASES
     from tests.test_estimator import API_CASES
 
     page = (ROOT / "docs" / "errors.md").read_text()
-    assert [case for case in [*CASES, *API_CASES] if f"| {case} |" not in page] == []
+    cases = [*CASES, *API_CASES, *SERVO_CASES]
+    assert [case for case in cases if f"| {case} |" not in page] == []
 
 
 PAGE_HEAD = """# Bad inputs and what they get
@@ -850,25 +852,53 @@ def api_rows() -> list[str]:
     K = estimator.render.render_K.numpy().astype(np.float64)
     cases = bad_inputs(a, K)
     rows = []
-
-    def row(case: str, attempt) -> str:
-        try:
-            attempt()
-            message = "(accepted)"
-        except ValueError as error:
-            message = str(error).replace("|", "\\|")
-        return f"| {case} | `{without_checkpoint_paths(message)}` |"
-
     for case in API_CASES:
-        change = cases[case][0]
-        rows.append(
-            row(case, lambda change=change: relative_pose_of_case(estimator, a, b, K, change))
-        )
+        attempt = functools.partial(relative_pose_of_case, estimator, a, b, K, cases[case][0])
+        rows.append(message_row(case, attempt))
     other = checkpoints["mustard_segmenter"]
     rows.append(
-        row(
+        message_row(
             "load with a segmenter of other objects",
             lambda: wbvs_lightning.load(checkpoints["pose"], segmenter=other),
+        )
+    )
+    return rows
+
+
+SERVO_HEAD = """
+## The servo API
+
+Each is a case of `tests/servo/test_api.py` (`ServoConfig`, `Servo`, `load_servo`), which
+raises one `ValueError` (the message below); the last row is `load_servo` of the tiny pose model
+with a segmenter of other objects.
+
+| input | the ValueError |
+|---|---|
+"""
+
+
+def message_row(case: str, attempt) -> str:
+    """``| case | the ValueError's message |`` (``(accepted)`` where none is raised)."""
+    try:
+        attempt()
+        message = "(accepted)"
+    except ValueError as error:
+        message = str(error).replace("|", "\\|")
+    return f"| {case} | `{without_checkpoint_paths(message)}` |"
+
+
+def servo_rows() -> list[str]:
+    """The servo API's cases' messages."""
+    from tests.servo.test_api import servo_cases
+    from wbvs_lightning.servo.api import load_servo
+
+    rows = [message_row(case, make) for case, (make, _) in servo_cases().items()]
+    checkpoints = trained()
+    other = checkpoints["mustard_segmenter"]
+    rows.append(
+        message_row(
+            "load_servo with a segmenter of other objects",
+            lambda: load_servo(checkpoints["pose"], segmenter=other),
         )
     )
     return rows
@@ -885,8 +915,18 @@ def errors_page() -> str:
         command = " ".join([*variables, *argv]).replace(f"{ROOT}/", "")
         line = without_checkpoint_paths(line.replace(f"{ROOT}/", "")).replace("|", "\\|")
         rows.append(f"| {case} | `{command}` | `{line}` |")
-    api = api_rows()
-    return PAGE_HEAD + "\n".join(rows) + "\n" + API_HEAD + "\n".join(api) + "\n"
+    api, servo = api_rows(), servo_rows()
+    return (
+        PAGE_HEAD
+        + "\n".join(rows)
+        + "\n"
+        + API_HEAD
+        + "\n".join(api)
+        + "\n"
+        + SERVO_HEAD
+        + "\n".join(servo)
+        + "\n"
+    )
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import wbvs_lightning
-from tests.test_cli import ROOT, fit
+from tests.test_cli import ROOT
 from wbvs_lightning.estimator import PoseEstimator
 from wbvs_lightning.geometry import rotation_translation_to_transform, transform_to_pose7
 from wbvs_lightning.servo.controllers import MIN_VISIBLE_SHARE, LearnedController, make_controller
@@ -16,12 +16,6 @@ from wbvs_lightning.servo.fine import object_distance
 from wbvs_lightning.sim.assets import load_objects
 from wbvs_lightning.sim.scene import ObjectRenderer
 from wbvs_lightning.views import MAX_LIGHT_GAIN, match_light
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    run = fit(tmp_path_factory.mktemp("run"))
-    return run / "checkpoints" / "last.ckpt"
 
 
 @pytest.fixture(scope="module")
@@ -164,21 +158,6 @@ def test_every_rolled_copy_is_turned_back_into_the_unrolled_camera(checkpoint, v
     rolled.pose_between = lambda src, tar: exact(src, tar).double()
     answer = rolled.relative_pose(a, mask_a, b, mask_b, distance_a=[0.4, 0.6])
     np.testing.assert_allclose(answer[:, :3, :3], true[:, :3, :3], atol=1e-4)
-
-
-@pytest.fixture(scope="module")
-def learnt_segmenter(tmp_path_factory):
-    """A tiny segmenter trained long enough to find the cracker box on a plain background."""
-    from tests.segmenter import fit_segmenter
-
-    return fit_segmenter(
-        tmp_path_factory.mktemp("learnt"),
-        "--trainer.max_steps=150",
-        "--data.train_images=32",
-        "--data.clutter.distractors=[0, 1]",
-        "--data.clutter.table_probability=0",
-        "--model.init_args.optimizer.init_args.lr=0.01",
-    )
 
 
 def test_the_readme_example_runs_as_written_without_masks(

@@ -36,6 +36,7 @@ TOOLS = {
     "bench-segment": bench_tools.bench_segment,
     "bench-estimate": bench_tools.bench_estimate,
     "bench-elevation": bench_tools.bench_elevation,
+    "bench-free-camera": bench_tools.bench_free_camera,
     "compare-worlds": bench_tools.compare_worlds,
     "report-training": tools.report_training,
     "servo": tools.servo,

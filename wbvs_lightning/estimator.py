@@ -36,7 +36,7 @@ def _numpy(value) -> np.ndarray:
     return np.asarray(value.detach().cpu() if isinstance(value, Tensor) else value)
 
 
-def _batched_images(images: Array) -> np.ndarray:
+def batched_images(images: Array) -> np.ndarray:
     """``(B, H, W, 3)`` uint8 from ``(H, W, 3)``, ``(B, H, W, 3)`` or torch ``(B, 3, H, W)`` /
     ``(3, H, W)`` images: uint8 (or another integer type holding 0-255), or float in [0, 1].
     Float images above 1 (0-255 values in a float array), NaN or inf are refused."""
@@ -76,7 +76,7 @@ def _batched_images(images: Array) -> np.ndarray:
     return (images if images.ndim == 4 else images[None]).astype(np.uint8, copy=False)
 
 
-def _intrinsics(K: Array, images: np.ndarray) -> Tensor:
+def checked_intrinsics(K: Array, images: np.ndarray) -> Tensor:
     """``(B, 3, 3)`` float32 of a pinhole ``K`` ``(3, 3)`` / ``(B, 3, 3)`` for ``images``
     ``(B, H, W, 3)``; ``ValueError`` for anything else (a NaN, a zero or negative focal length,
     skew, a last row other than ``[0, 0, 1]``, a principal point outside the images)."""
@@ -142,7 +142,7 @@ def _rigid(T: Array) -> Tensor:
     return torch.from_numpy(matrix)
 
 
-def _batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
+def batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
     """``(B, H, W)`` bool from masks of the images' height and width, ``(H, W)`` for one
     image; bool, or numbers that are all 0 or 1."""
     masks = _numpy(masks)
@@ -198,7 +198,7 @@ class PoseEstimator:
     def mask(self, image: Array, object_id: str | None) -> np.ndarray:
         """The segmenter's bool mask ``(H, W)`` / ``(B, H, W)`` of ``object_id`` in RGB
         images (as ``relative_pose`` takes them)."""
-        rgb = _batched_images(image)
+        rgb = batched_images(image)
         if self.segmenter is None:
             raise ValueError(
                 "no mask was given and no segmenter is loaded: pass the object's masks, or load "
@@ -240,12 +240,12 @@ class PoseEstimator:
         the images' size. Images of a longer focal length (in pixels) than the training renders
         are first area-averaged to it, as a render at that resolution would be. ``rolls``: each
         view that many times, rolled (``prepare_views``)."""
-        rgb = _batched_images(images)
-        mask = _batched_masks(masks, rgb)
+        rgb = batched_images(images)
+        mask = batched_masks(masks, rgb)
         if K is None:
             height, width = rgb.shape[1:3]
             K = intrinsics_from_fov(math.radians(self.render.fov_deg), width, height)
-        K = _intrinsics(K, rgb)
+        K = checked_intrinsics(K, rgb)
         views = [
             reduce_to_focal(rgb[i], mask[i], K[i], float(self.render.render_K[0, 0]))
             for i in range(len(rgb))
@@ -350,15 +350,15 @@ class PoseEstimator:
     def _relative(
         self, image_a, mask_a, image_b, mask_b, K, distance_a, K_b=None, object_id=None
     ) -> Tensor:
-        rgb_a, rgb_b = _batched_images(image_a), _batched_images(image_b)
+        rgb_a, rgb_b = batched_images(image_a), batched_images(image_b)
         if len(rgb_a) != len(rgb_b):
             raise ValueError(
                 f"{len(rgb_a)} images a against {len(rgb_b)} images b: pass one image b for each "
                 "image a"
             )
         self._check_object(object_id)
-        mask_a = _batched_masks(self.mask(rgb_a, object_id) if mask_a is None else mask_a, rgb_a)
-        mask_b = _batched_masks(self.mask(rgb_b, object_id) if mask_b is None else mask_b, rgb_b)
+        mask_a = batched_masks(self.mask(rgb_a, object_id) if mask_a is None else mask_a, rgb_a)
+        mask_b = batched_masks(self.mask(rgb_b, object_id) if mask_b is None else mask_b, rgb_b)
         if self.match_light:
             rgb_a = match_light(rgb_a, mask_a, rgb_b, mask_b)
         (height_a, width_a), (height_b, width_b) = rgb_a.shape[1:3], rgb_b.shape[1:3]

@@ -149,3 +149,48 @@ def test_the_mean_of_transforms_is_their_common_rotation_and_mean_translation():
     torch.testing.assert_close(transforms_to_mean(turned)[:3, :3], G @ R, atol=1e-6, rtol=0)
     torch.testing.assert_close(R @ R.T, torch.eye(3, dtype=torch.float64), atol=1e-6, rtol=0)
     assert float(torch.linalg.det(R)) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_bounded_move_stays_within_both_bounds_along_the_moves_own_path():
+    import math
+
+    from wbvs_lightning.geometry import (
+        geodesic_angle,
+        transform_interpolate,
+        transform_to_bounded,
+        transform_to_twist,
+    )
+
+    moves = random_transforms(200, 11).double()
+    max_translation, max_angle = 0.4, math.radians(30)
+    bounded = transform_to_bounded(moves, max_translation, max_angle)
+    eye = torch.eye(4, dtype=torch.float64).expand_as(moves)
+    assert (bounded[:, :3, 3].norm(dim=-1) <= max_translation + 1e-9).all()
+    assert (geodesic_angle(eye[:, :3, :3], bounded[:, :3, :3]) <= max_angle + 1e-9).all()
+    # the share is taken along the move: its rotation axis is the move's, and a move the
+    # screw motion keeps within both bounds is that screw motion's share
+    axes = transform_to_twist(moves)[:, 3:]
+    bounded_axes = transform_to_twist(bounded)[:, 3:]
+    cosine = torch.nn.functional.cosine_similarity(axes, bounded_axes, dim=-1)
+    assert (cosine > 1 - 1e-9).all()
+    angle = geodesic_angle(eye[:, :3, :3], moves[:, :3, :3])
+    screw = transform_interpolate(eye, moves, (max_angle / angle).clamp(max=1))
+    kept = screw[:, :3, 3].norm(dim=-1) <= max_translation
+    assert kept.any() and torch.allclose(bounded[kept], screw[kept], atol=1e-9)
+    # at least one bound is reached where the move exceeded it
+    reached = (bounded[:, :3, 3].norm(dim=-1) > max_translation - 1e-6) | (
+        geodesic_angle(eye[:, :3, :3], bounded[:, :3, :3]) > max_angle - 1e-6
+    )
+    assert reached.all()
+
+
+def test_a_move_within_the_bounds_is_left_as_it_is():
+    from wbvs_lightning.geometry import transform_to_bounded
+
+    small = random_transforms(20, 12).double()
+    small[:, :3, 3] *= 0.01
+    assert torch.equal(transform_to_bounded(small, 1.0, 3.15), small)
+    shift = torch.eye(4, dtype=torch.float64)
+    shift[:3, 3] = torch.tensor([0.3, 0.0, 0.4])  # 0.5 m straight ahead and right
+    half = transform_to_bounded(shift, 0.25, 1.0)
+    assert torch.allclose(half[:3, 3], torch.tensor([0.15, 0.0, 0.2], dtype=torch.float64))

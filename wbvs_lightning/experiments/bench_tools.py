@@ -10,11 +10,13 @@ import torch
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..files import check_writable
 from ..masks import MaskPredictor
+from ..servo.api import ServoConfig
 from ..sim.clutter import ClutterConfig
 from ..sim.mitsuba_scene import PathTracing
 from . import bench_data as data_benchmark
 from . import bench_elevation as elevation_benchmark
 from . import bench_estimate as estimate_benchmark
+from . import bench_free_camera as free_camera_benchmark
 from . import bench_segment as segment_benchmark
 from . import compare_worlds as worlds_comparison
 from .bench_train import compare_variants, measure_fit
@@ -182,6 +184,43 @@ def bench_estimate(
     formats = {"median deg": "{:.1f}", "< 10 deg": "{:.2f}", "< 20 deg": "{:.2f}"}
     print(markdown_table(estimate_benchmark.summary(errors), formats, index=False))
     save_table(errors, out)
+
+
+def bench_free_camera(
+    *,
+    ckpt: str,
+    segmenter: str | None = None,
+    episodes: str = "ycb6.json",
+    per_object: int | None = None,
+    max_steps: int = 30,
+    servo: ServoConfig = ServoConfig(),
+    mitsuba: PathTracing = PathTracing(),
+    asset_root: str | None = None,
+    out: Path | None = None,
+) -> None:
+    """Print how the servo API (``load_servo``, ours+vs) does with Mitsuba's free-flying camera
+    from each episode's start pose to its target image, no arm in the loop: strict success, the
+    share and the false ``converged`` ends (over 5 deg / 2 cm off), errors, steps, time a look.
+
+    Args:
+        ckpt: checkpoint of an ours fit run.
+        segmenter: a segmenter checkpoint: its masks (target included) instead of Mitsuba's.
+        episodes: episodes JSON (or a packaged name).
+        per_object: only the first this many episodes of each object (Mitsuba is slow).
+        max_steps: the most moves an episode.
+        servo: the servo's settings (gains, bounds, the image check).
+        mitsuba: how the mitsuba world renders.
+        asset_root: folder of the YCB meshes.
+        out: also write every episode's row there as CSV.
+    """
+    results = free_camera_benchmark.free_camera_results(
+        ckpt, segmenter, episodes, per_object, max_steps, servo, mitsuba, asset_root
+    )
+    table = free_camera_benchmark.summary(results)
+    formats = {"strict": "{:.3f}", "converged": "{:.3f}", "median deg": "{:.2f}"}
+    formats |= {column: "{:.1f}" for column in ("steps", "render ms", "segment ms", "estimate ms")}
+    print(markdown_table(table, formats, index=False))
+    save_table(results, out)
 
 
 def bench_elevation(

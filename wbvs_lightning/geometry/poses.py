@@ -125,6 +125,25 @@ def transform_interpolate_geodesic(
     return rotation_translation_to_transform(rotation, translation)
 
 
+def transform_to_bounded(transform: Tensor, max_translation: float, max_angle: float) -> Tensor:
+    """The share of a move ``T_a_b`` ``(..., 4, 4)`` (from frame ``a``) that turns by at most
+    ``max_angle`` (rad) and translates by at most ``max_translation``: the move itself where it
+    is within both, else the largest fraction of its screw motion within both (the arc about
+    the point it turns about), or of its geodesic where that arc's chord would be longer."""
+    twist = transform_to_twist(transform)
+    angle = twist[..., 3:].norm(dim=-1)
+    length = transform[..., :3, 3].norm(dim=-1)
+    fraction = torch.ones_like(angle)
+    fraction = torch.minimum(fraction, max_angle / angle.clamp_min(1e-12))
+    fraction = torch.minimum(fraction, max_translation / length.clamp_min(1e-12))
+    screw = twist_to_transform(twist * fraction[..., None])
+    identity = torch.eye(4, dtype=transform.dtype, device=transform.device).expand_as(transform)
+    geodesic = transform_interpolate_geodesic(identity, transform, fraction)
+    within = screw[..., :3, 3].norm(dim=-1) <= max_translation
+    bounded = torch.where(within[..., None, None], screw, geodesic)
+    return torch.where((fraction >= 1)[..., None, None], transform, bounded)
+
+
 def points_to_rigid_transform(points_a: Tensor, points_b: Tensor) -> Tensor:
     """Least-squares rigid ``T_a_b`` ``(..., 4, 4)`` with ``points_a ~ T_a_b points_b`` for
     matched ``(..., N, 3)`` point sets (Kabsch: SVD of the centred cross-covariance, with the

@@ -12,78 +12,41 @@ from ..masks import MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
 from ..sim.kinematics import PandaKinematics
-from .controllers import Command, Controller
+from .api import Servo, ServoConfig, ServoStep
+from .controllers import Controller
 from .episodes import Episode
-from .metrics import add_metric, add_s_metric, appearance_agreement, pose_errors, strict_success
+from .metrics import add_metric, add_s_metric, pose_errors, strict_success
 from .world import World
 
 
 @dataclass(frozen=True)
-class LoopConfig:
-    """Loop settings. ``coarse_gain`` / ``fine_gain``: the fraction of each stage's estimated
-    move taken per step. An unreachable step is retried at each fraction of ``backoff`` (along
-    the screw motion, then the geodesic, from the current camera pose to the command); where none
-    is, the arm moves to the reachable pose nearest the command if that closes at least
-    ``min_progress`` of the distance to it (``None``: the episode ends ``ik_failed``). A stage
-    whose command is ``final`` ends the episode once its estimated move is below
-    ``stop_translation_m`` and ``stop_rotation_deg``. Where the controller cannot act (the
-    object hidden, e.g. by something passing in front), the arm holds still and looks again,
-    up to ``hold_steps`` looks in a row (each a step), before the episode ends
-    ``lost_object``. Where it cannot act just after a move (the move took the object out of
-    view: a wrong estimate), the arm first returns to the joints that move started from and
-    takes the next move at half the length, up to ``returns`` times in a row (each a step).
-    With ``reduced_looks``, a current image that only a learned coarse stage reads is taken at
-    that stage's own resolution (``Controller.look_size``: its training renders' size) where
-    that is below the camera's, as a camera's lower-resolution mode; the target image and
-    every other current image have the camera's resolution. An episode the controller ends
-    is ``converged`` only where the object's whole appearance in the last image agrees with
-    the target image's (``metrics.appearance_agreement`` at least ``agree_ncc``), else
-    ``uncertain``: a fine stage's matches can agree on the wrong side of a symmetric-looking
-    object (0 turns the check off)."""
+class LoopConfig(ServoConfig):
+    """The servo's settings (``api.ServoConfig``: gains, bounds, when it ends, returns and
+    holds) and how the arm makes its moves. An episode ends after at most ``max_steps`` steps.
+    An unreachable move is retried at each fraction of ``backoff`` (along the screw motion,
+    then the geodesic, from the current camera pose to the command); where none is, the arm
+    moves to the reachable pose nearest the command if that closes at least ``min_progress``
+    of the distance to it (``None``: the servo is asked for another move,
+    ``Servo.unreachable``, and without one the episode ends ``ik_failed``). A move back
+    (``return``) goes to the joints the last move started from. With ``reduced_looks``, a
+    current image that only a learned coarse stage reads is taken at that stage's own
+    resolution (``Servo.look_size``: its training renders' size) where that is below the
+    camera's, as a camera's lower-resolution mode; the target image and every other current
+    image have the camera's resolution."""
 
     max_steps: int = 30
-    coarse_gain: float = 1.0
-    fine_gain: float = 1.0
     backoff: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
     min_progress: float | None = 0.2
-    stop_translation_m: float = 0.002
-    stop_rotation_deg: float = 0.3
-    hold_steps: int = 5
-    returns: int = 2
     reduced_looks: bool = True
-    agree_ncc: float = 0.75
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.max_steps < 1:
             raise ValueError(f"max_steps={self.max_steps} must be >= 1")
-        for key in ("coarse_gain", "fine_gain"):
-            if not 0 < getattr(self, key) <= 1:
-                raise ValueError(f"{key}={getattr(self, key)} must lie in (0, 1]")
         if not self.backoff or any(not 0 < f <= 1 for f in self.backoff):
             raise ValueError(f"backoff={self.backoff} must be fractions in (0, 1]")
         if self.min_progress is not None and not 0 < self.min_progress <= 1:
             raise ValueError(f"min_progress={self.min_progress} must lie in (0, 1], or be None")
-        if self.stop_translation_m <= 0 or self.stop_rotation_deg <= 0:
-            raise ValueError("stop_translation_m and stop_rotation_deg must be positive")
-        if self.hold_steps < 0:
-            raise ValueError(f"hold_steps={self.hold_steps} must be >= 0")
-        if self.returns < 0:
-            raise ValueError(f"returns={self.returns} must be >= 0")
-        if not 0 <= self.agree_ncc < 1:
-            raise ValueError(f"agree_ncc={self.agree_ncc} must lie in [0, 1) (0: no check)")
-
-    def gain(self, stage: str) -> float:
-        return self.fine_gain if stage == "fine" else self.coarse_gain
-
-    def scaled(self, current: View, command: Command) -> np.ndarray:
-        """The pose ``gain`` of the way from the current camera to the command."""
-        if self.gain(command.stage) == 1:
-            return np.asarray(command.T_world_cam, np.float64)
-        return transform_interpolate(
-            torch.from_numpy(np.asarray(current.T_world_cam, np.float64)),
-            torch.from_numpy(np.asarray(command.T_world_cam, np.float64)),
-            torch.tensor(self.gain(command.stage), dtype=torch.float64),
-        ).numpy()
 
 
 DEFAULT_LOOP = LoopConfig()
@@ -235,13 +198,14 @@ class StepTimes:
 
 
 class EpisodeRun:
-    """One episode's state, from its start joints. Each ``step`` reads in order: the controller
-    decides on the current look, the arm moves (or holds, or returns), the loop looks again and
-    records the step. Its images come from ``world`` (``world.World``: SAPIEN's ``PandaScene``,
-    or any other renderer or camera), where the episode's perturbation is staged (current
-    image ``k`` rendered as step ``k``); its intrinsics error is given to the controller, which
-    otherwise gets the camera's ``K``. With ``masks``, the controller sees the segmenter's
-    masks instead of the simulator's."""
+    """One episode's state, from its start joints: the arm, IK and the images around a
+    ``api.Servo``, the object a user drives their own arm with. Each ``step`` reads in order:
+    the servo decides on the current look, the arm moves (or holds, or returns), the loop looks
+    again and records the step. Its images come from ``world`` (``world.World``: SAPIEN's
+    ``PandaScene``, or any other renderer or camera), where the episode's perturbation is
+    staged (current image ``k`` rendered as step ``k``); its intrinsics error is given to the
+    servo, which otherwise gets the camera's ``K``. With ``masks``, the servo finds the masks
+    with the segmenter instead of taking the simulator's."""
 
     def __init__(
         self,
@@ -254,18 +218,26 @@ class EpisodeRun:
         masks: PredictedMasks | None = None,
     ) -> None:
         self.episode, self.asset, self.world, self.kinematics = episode, asset, world, kinematics
-        self.controller, self.config, self.masks = controller, config, masks
+        self.config, self.masks = config, masks
+        self.servo = Servo(controller, None if masks is None else masks.predictor, config)
         world.stage(episode.perturbation)
         K = world.config.K.double().numpy()
         intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
-        controller.set_intrinsics(
-            K if intrinsics is None else intrinsics.apply(K, world.config.image_size)
-        )
+        believed = K if intrinsics is None else intrinsics.apply(K, world.config.image_size)
         self.times = StepTimes()
-        controller.reset()
-        self.target = self._segmented(world.render(np.asarray(episode.q_target)), target=True)
+        target = world.render(np.asarray(episode.q_target))
+        keep_mask = masks is None or masks.keep_target
+        self.servo.set_target(
+            target.rgb,
+            target.depth,
+            believed,
+            target.mask if keep_mask else None,
+            episode.object_id,
+            target.T_world_cam,
+        )
+        self.target = self.servo.target
         self.q = np.asarray(episode.q_start, dtype=np.float64)
-        self.current = self._segmented(world.render(self.q, 0, self._look_size()))
+        self.current = world.render(self.q, 0, self._look_size())
         self.T_world_object = np.asarray(world.T_world_object, np.float32)
         self.points = transform_points(
             torch.from_numpy(self.T_world_object), torch.from_numpy(asset.points)
@@ -274,16 +246,10 @@ class EpisodeRun:
         self.views, self.step_adds = [self.target, self.current], [self._add(self.current)]
         self.stages, self.backoffs, self.held = "", 0, 0
         self.moved_from: np.ndarray | None = None  # the joints the last move started from
-        self.returned = 0  # returns in a row
-        self._last_estimate = 0.0  # seconds of the last decision
-
-    def _segmented(self, view: View, target: bool = False) -> View:
-        if self.masks is None or (target and self.masks.keep_target):
-            return view
-        return self.masks.apply(view, self.episode.object_id)
+        self.full_move = True  # whether the arm made the whole of the last move
 
     def _look_size(self) -> int | None:
-        size = self.controller.look_size() if self.config.reduced_looks else None
+        size = self.servo.look_size if self.config.reduced_looks else None
         return size if size is not None and size < self.world.config.image_size else None
 
     def _add(self, view: View) -> float:
@@ -293,87 +259,60 @@ class EpisodeRun:
 
     def step(self) -> str | None:
         """One step; the episode's final status if it ends here, else ``None``."""
-        command = self._decide()
-        if command is None:
-            return self._stand()
-        return self._move(command)
-
-    def _decide(self) -> Command | None:
-        started = time.perf_counter()
-        command = self.controller.command(self.current, self.target)
-        self._last_estimate = time.perf_counter() - started
-        self.times.estimate += self._last_estimate
-        return command
-
-    def _stand(self) -> str | None:
-        """No command: undo a move that lost the object, else hold still and look again."""
-        if self.moved_from is not None and self.returned < self.config.returns:
-            self.q, self.moved_from, self.returned = self.moved_from, None, self.returned + 1
-            self.controller.returned()
+        view = self.current
+        answer = self.servo.step(
+            view.rgb,
+            view.depth,
+            mask=None if self.masks is not None else view.mask,
+            full_move=self.full_move,
+            T_world_cam=view.T_world_cam,
+        )
+        self.times.segment += answer.segment_ms / 1000
+        self.times.estimate += answer.estimate_ms / 1000
+        self.current = self.views[-1] = self.servo.current  # with the mask the servo acted on
+        if answer.status in ("converged", "uncertain"):
+            return answer.status
+        if answer.status == "coarse":
+            self.times.coarse += answer.estimate_ms / 1000
+        if answer.status == "lost":
+            return "lost_object"
+        if answer.status == "hold":
+            self.held += 1
+            self.moved_from = None
+            self._look("H")
+            return None
+        self.held = 0
+        if answer.status == "return":
+            self.q, self.moved_from, self.full_move = self.moved_from, None, True
             self._look("R")
             return None
-        self.moved_from = None
-        self.held += 1
-        if self.held > self.config.hold_steps:
-            return "lost_object"
-        self._look("H")
-        return None
+        return self._move(answer)
 
-    def _move(self, command: Command) -> str | None:
-        """Reach for the command (the controller's fallback if it is unreachable), look, and
-        whether the move ends the episode."""
-        self.held = 0
-        if not self.stages.endswith("R"):
-            self.returned = 0  # the last move kept the object in view: a full move again
-        if command.stage == "coarse":
-            self.times.coarse += self._last_estimate
-        reached = self._solve(command)
+    def _move(self, answer: ServoStep) -> str | None:
+        """Reach for the servo's move (another of the servo's if it is unreachable) and look."""
+        reached = self._solve(answer)
         if reached is None:
-            started = time.perf_counter()
-            fallback = self.controller.unreachable(self.current, self.target)
-            self.times.estimate += time.perf_counter() - started
-            if fallback is not None:
-                command, reached = fallback, self._solve(fallback)
+            fallback = self.servo.unreachable()
+            self.times.estimate += fallback.estimate_ms / 1000
+            if fallback.status != "unreachable":
+                answer, reached = fallback, self._solve(fallback)
         if reached is None:
-            self.stages += _stage_letter(command)
+            self.stages += _stage_letter(answer.status)
             return "ik_failed"
-        rotation, translation = pose_errors(
-            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
-            torch.from_numpy(np.asarray(self.current.T_world_cam, np.float64))[None],
-        )
         self.moved_from = self.q
         self.q, fraction = reached
         self.backoffs += fraction < 1
-        self._look(_stage_letter(command))
-        small = (
-            float(translation[0]) < self.config.stop_translation_m
-            and math.degrees(float(rotation[0])) < self.config.stop_rotation_deg
-        )
-        if not (command.final and small and fraction == 1):
-            return None
-        return "converged" if self._agrees() else "uncertain"
+        self.full_move = fraction == 1
+        self._look(_stage_letter(answer.status))
+        return None
 
-    def _agrees(self) -> bool:
-        """Whether the last image shows the object as the target image does, as a whole."""
-        if self.config.agree_ncc == 0:
-            return True
-        current, target = self.current, self.target
-        agreement = appearance_agreement(current.rgb, current.mask, target.rgb, target.mask)
-        return agreement >= self.config.agree_ncc
-
-    def _solve(self, command: Command) -> tuple[np.ndarray, float] | None:
+    def _solve(self, answer: ServoStep) -> tuple[np.ndarray, float] | None:
         started = time.perf_counter()
-        desired = self.config.scaled(self.current, command)
-        if self.returned:  # each return halves the move
-            desired = transform_interpolate(
-                torch.from_numpy(np.asarray(self.current.T_world_cam, np.float64)),
-                torch.from_numpy(desired),
-                torch.tensor(0.5**self.returned, dtype=torch.float64),
-            ).numpy()
+        T_world_cam = np.asarray(self.current.T_world_cam, np.float64)
         found = reach(
             self.kinematics,
-            self.current.T_world_cam,
-            desired,
+            T_world_cam,
+            T_world_cam @ answer.T_cur_next,
             self.q,
             self.config.backoff,
             self.config.min_progress,
@@ -387,9 +326,6 @@ class EpisodeRun:
         started = time.perf_counter()
         view = self.world.render(self.q, len(self.views) - 1, self._look_size())
         self.times.render += time.perf_counter() - started
-        started = time.perf_counter()
-        view = self._segmented(view)
-        self.times.segment += time.perf_counter() - started
         self.views.append(view)
         self.step_adds.append(self._add(view))
         self.current = view
@@ -404,7 +340,7 @@ class EpisodeRun:
         return EpisodeResult(
             episode_id=self.episode.id,
             object_id=self.episode.object_id,
-            controller=self.controller.name,
+            controller=self.servo.name,
             status=status,
             steps=len(self.stages),
             add=self.step_adds[-1],
@@ -428,8 +364,8 @@ class EpisodeRun:
         )
 
 
-def _stage_letter(command: Command) -> str:
-    return "F" if command.stage == "fine" else "C"
+def _stage_letter(status: str) -> str:
+    return "F" if status == "fine" else "C"
 
 
 def run_episode(
@@ -447,4 +383,10 @@ def run_episode(
     for _ in range(config.max_steps):
         if status := run.step():
             return run.result(status)
+    if (
+        run.servo.settling
+        and run.full_move
+        and (status := run.step()) in ("converged", "uncertain")
+    ):
+        return run.result(status)  # the last step's small final move, judged on its image
     return run.result("lost_object" if run.held else "max_steps")

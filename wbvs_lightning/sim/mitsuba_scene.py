@@ -102,7 +102,9 @@ def find_llvm() -> str:
 
 
 def import_mitsuba():
-    """Mitsuba with its vectorised CPU variant set (once a process)."""
+    """Mitsuba with its vectorised CPU variant set (once a process), rendering on as many
+    threads as ``OMP_NUM_THREADS`` says where it is set (Dr.Jit's pool takes every core
+    otherwise, which starves a job beside it)."""
     os.environ[LLVM_ENV_VAR] = find_llvm()
     try:
         import mitsuba as mi
@@ -113,6 +115,11 @@ def import_mitsuba():
         ) from error
     if mi.variant() != VARIANT:
         mi.set_variant(VARIANT)
+    threads = os.environ.get("OMP_NUM_THREADS", "")
+    if threads.isdigit() and int(threads) > 0:
+        import drjit
+
+        drjit.set_thread_count(int(threads))
     return mi
 
 
@@ -203,8 +210,16 @@ class MitsubaScene:
         depth along the optical axis (metres, 0 where no surface is hit), the OpenCV pose.
         ``step`` ``None``: the target image under the scene's light; ``k``: current image
         ``k`` under the staged light change and occluder. Staged sensor noise goes on both."""
+        T_world_cam = self.kinematics.camera_pose(np.asarray(q, np.float64))
+        return self.render_at(T_world_cam, step, image_size)
+
+    def render_at(
+        self, T_world_cam: np.ndarray, step: int | None = None, image_size: int | None = None
+    ) -> View:
+        """``render`` from a free-flying camera at ``T_world_cam`` ``(4, 4)`` (OpenCV, world
+        frame), with no arm to carry it."""
         size = image_size or self.config.image_size
-        T_world_cam = np.asarray(self.kinematics.camera_pose(np.asarray(q, np.float64)), np.float64)
+        T_world_cam = np.asarray(T_world_cam, np.float64)
         perturbation = self.perturbation
         light = None if perturbation is None or step is None else perturbation.light
         occluder = None
