@@ -3,6 +3,8 @@ frame, bounds, returns, holds and the check on the image, with scripted stages."
 
 import math
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -262,3 +264,27 @@ def test_the_readme_servo_example_runs_from_mitsubas_free_flying_camera(
         cosine = (np.trace(answer.T_cur_next[:3, :3]) - 1) / 2
         assert math.degrees(math.acos(np.clip(cosine, -1, 1))) <= config.max_rotation_deg + 1e-6
     assert torch.isfinite(scope["T_world_cam"]).all()
+
+
+def test_the_readme_servo_example_imports_no_sapien():
+    """Its imports, and a Mitsuba render from a free camera, in a fresh interpreter."""
+    pytest.importorskip("mitsuba")
+    readme = (ROOT / "README.md").read_text()
+    example = next(
+        block for block in re.findall(r"```python\n(.*?)```", readme, re.S) if "load_servo" in block
+    )
+    imports = [line for line in example.splitlines() if line.startswith(("import ", "from "))]
+    script = "\n".join(
+        [
+            *imports,
+            "import sys, numpy",
+            "asset = load_objects(['003_cracker_box'])[0]",
+            "world = MitsubaScene(asset, RobotSceneConfig(image_size=32), PathTracing(samples=1))",
+            "world.render_at(numpy.eye(4))",
+            "print('sapien' in sys.modules)",
+        ]
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=300
+    )
+    assert done.stdout.strip().splitlines()[-1] == "False"
