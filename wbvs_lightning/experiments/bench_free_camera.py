@@ -11,7 +11,8 @@ import pandas as pd
 import torch
 
 from ..servo.api import Servo, ServoConfig, load_servo
-from ..servo.episodes import Episode, load_episodes, resolve_episodes_path
+from ..servo.episodes import Episode, first_per_object, load_episodes, resolve_episodes_path
+from ..servo.loop import believed_intrinsics
 from ..servo.metrics import pose_errors, strict_success
 from ..sim.kinematics import PandaKinematics
 from ..sim.mitsuba_scene import MitsubaScene, PathTracing
@@ -32,9 +33,7 @@ def free_episode(
     start joints' pose moved by each answer; ``masks``: ``simulator`` (Mitsuba's) or
     ``predicted`` (the servo's segmenter, target included)."""
     world.stage(episode.perturbation)
-    K = world.config.K.double().numpy()
-    intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
-    believed = K if intrinsics is None else intrinsics.apply(K, world.config.image_size)
+    believed = believed_intrinsics(episode, world.config)
     simulator = masks == "simulator"
     T_world_target = kinematics.camera_pose(np.asarray(episode.q_target, np.float64))
     target = world.render_at(T_world_target)
@@ -96,13 +95,7 @@ def free_camera_results(
     servo = load_servo(checkpoint, segmenter, config)
     episodes, scene_config = load_episodes(resolve_episodes_path(episodes_file), None)
     if per_object is not None:
-        taken: dict[str, int] = {}
-        chosen = []
-        for episode in episodes:
-            if taken.get(episode.object_id, 0) < per_object:
-                taken[episode.object_id] = taken.get(episode.object_id, 0) + 1
-                chosen.append(episode)
-        episodes = chosen
+        episodes = first_per_object(episodes, per_object)
     world_of = world_per_object("mitsuba", scene_config, asset_root, tracing)
     kinematics = PandaKinematics()
     masks = "simulator" if segmenter is None else "predicted"

@@ -284,3 +284,14 @@ def _check_distractors_beside(episode: Episode, object_position, where: str) -> 
                 f"{where}: distractor {index} at {list(distractor.position)} stands on the "
                 f"target (at {list(object_position)}): move it beside the target"
             )
+
+
+def first_per_object(episodes: list[Episode], count: int) -> list[Episode]:
+    """The first ``count`` episodes of each object, in the file's order."""
+    taken: dict[str, int] = {}
+    chosen = []
+    for episode in episodes:
+        if taken.get(episode.object_id, 0) < count:
+            taken[episode.object_id] = taken.get(episode.object_id, 0) + 1
+            chosen.append(episode)
+    return chosen

@@ -2,7 +2,7 @@
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -12,6 +12,7 @@ from ..masks import MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
 from ..sim.kinematics import PandaKinematics
+from ..sim.robot import RobotSceneConfig
 from .api import Servo, ServoConfig, ServoStep
 from .controllers import Controller
 from .episodes import Episode
@@ -82,9 +83,6 @@ class PredictedMasks:
     @property
     def source(self) -> str:
         return "predicted-current" if self.keep_target else "predicted"
-
-    def apply(self, view: View, object_id: str) -> View:
-        return replace(view, mask=self.predictor.mask(view.rgb, object_id))
 
 
 @dataclass
@@ -197,6 +195,14 @@ class StepTimes:
     segment: float = 0.0  # the current images' segmentation
 
 
+def believed_intrinsics(episode: Episode, config: RobotSceneConfig) -> np.ndarray:
+    """The ``(3, 3)`` camera matrix a controller is given for ``episode``: the camera's ``K``,
+    or the episode's intrinsics error applied to it."""
+    K = config.K.double().numpy()
+    intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
+    return K if intrinsics is None else intrinsics.apply(K, config.image_size)
+
+
 class EpisodeRun:
     """One episode's state, from its start joints: the arm, IK and the images around a
     ``api.Servo``, the object a user drives their own arm with. Each ``step`` reads in order:
@@ -221,9 +227,7 @@ class EpisodeRun:
         self.config, self.masks = config, masks
         self.servo = Servo(controller, None if masks is None else masks.predictor, config)
         world.stage(episode.perturbation)
-        K = world.config.K.double().numpy()
-        intrinsics = episode.perturbation.intrinsics if episode.perturbation else None
-        believed = K if intrinsics is None else intrinsics.apply(K, world.config.image_size)
+        believed = believed_intrinsics(episode, world.config)
         self.times = StepTimes()
         target = world.render(np.asarray(episode.q_target))
         keep_mask = masks is None or masks.keep_target
