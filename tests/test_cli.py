@@ -18,10 +18,14 @@ from wbvs_lightning.recipe import InputRecipe
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
 TINY = str(ROOT / "tests" / "fixtures" / "tiny.yaml")
-# every config that overrides the main job (segment.yaml stands alone: another model and data)
+# every config that overrides the main job (segment.yaml stands alone: another model and data,
+# which segment_*.yaml override)
 SWEEPS = sorted(
-    p for p in (ROOT / "sweeps").glob("*.yaml") if p.name not in ("centering.yaml", "segment.yaml")
+    p
+    for p in (ROOT / "sweeps").glob("*.yaml")
+    if p.name != "centering.yaml" and not p.name.startswith("segment")
 )
+SEGMENT_OVERRIDES = sorted((ROOT / "sweeps").glob("segment_*.yaml"))
 
 
 def run_args(tmp_path: Path) -> list[str]:
@@ -67,6 +71,22 @@ def test_the_segmenter_config_trains_on_its_own_and_links_its_classes(tmp_path):
         run=False,
     )
     assert small.model.objects == ["009_gelatin_box"] and small.model.image_size == 64
+
+
+@pytest.mark.parametrize("override", SEGMENT_OVERRIDES, ids=lambda p: p.stem)
+def test_every_segmenter_override_trains_a_tiny_segmenter(override, tmp_path):
+    from tests.segmenter import fit_segmenter
+
+    first_comment = override.read_text().splitlines()[0]
+    assert (
+        first_comment
+        == f"# python -m wbvs_lightning fit -c sweeps/segment.yaml -c {override.relative_to(ROOT)}"
+    )
+    checkpoint = fit_segmenter(tmp_path, "-c", str(override), "--trainer.max_steps=2")
+    saved = yaml.safe_load((checkpoint.parents[1] / "config.yaml").read_text())
+    for key, value in yaml.safe_load(override.read_text()).get("data", {}).items():
+        resolved = saved["data"][key]  # the run saved what the override set
+        assert resolved | value == resolved if isinstance(value, dict) else resolved == value
 
 
 def fit(tmp_path: Path, *extra: str) -> Path:

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from wbvs_lightning.data import segmentation as segmentation_module
 from wbvs_lightning.data.segmentation import (
@@ -98,3 +99,39 @@ def test_the_datamodule_splits_by_seed_and_batches_images_with_labels(tmp_path):
         SegmentationDataModule(image_size=30, cache_dir=str(tmp_path))
     with pytest.raises(ValueError, match="train_images=0"):
         SegmentationDataModule(train_images=0, cache_dir=str(tmp_path))
+
+
+def test_appearance_jitter_changes_the_training_images_only_and_repeats_with_the_seed(tmp_path):
+    from wbvs_lightning.data.appearance import AppearanceJitter
+
+    settings = dict(
+        objects=["003_cracker_box"],
+        distractors=[],
+        clutter=TINY,
+        image_size=32,
+        train_images=3,
+        val_images=2,
+        bank_workers=1,
+        cache_dir=str(tmp_path),
+    )
+    always = AppearanceJitter(
+        tone_probability=1.0,
+        gamma_range=(0.5, 0.5),
+        gain_range=(1, 1),
+        shadow_probability=0,
+        blur_probability=0,
+        noise_probability=0,
+    )
+    plain, jittered, again = (
+        SegmentationDataModule(**settings, appearance=appearance)
+        for appearance in (None, always, always)
+    )
+    for data in (plain, jittered, again):
+        data.setup("fit")
+    train = [data._datasets["train"] for data in (plain, jittered, again)]
+    rendered, brighter, repeated = (dataset[0]["image"] for dataset in train)
+    assert torch.allclose(brighter, rendered.clamp(0, 1) ** 0.5, atol=1e-6)  # the tone curve
+    assert torch.equal(brighter, repeated)
+    assert torch.equal(train[0][0]["labels"], train[1][0]["labels"])  # labels stay
+    val = [data._datasets["val"][0]["image"] for data in (plain, jittered)]
+    assert torch.equal(val[0], val[1])

@@ -20,6 +20,7 @@ from ..recipe import DEFAULT_OBJECTS
 from ..sim.assets import ObjectAsset, available_objects, load_objects, resolve_asset_root
 from ..sim.clutter import ClutterConfig, ClutterRenderer
 from ..views import SIZE_MULTIPLE, input_size, reduce_rgb
+from .appearance import AppearanceJitter, jitter_appearance
 from .sources import _COMPLETE, available_memory_bytes, build_folder_once
 from .workers import index_chunks, map_with_renderer, useful_workers
 
@@ -150,18 +151,25 @@ class SegmentationBank:
 
 class SegmentationDataset(Dataset):
     """A bank's images as float ``image`` ``(3, h, w)`` in [0, 1] and long ``labels``
-    ``(h, w)``, held in memory."""
+    ``(h, w)``, held in memory; with ``appearance``, each image's appearance is drawn afresh at
+    each read (``appearance.jitter_appearance``, from a generator seeded by ``seed``)."""
 
-    def __init__(self, bank: SegmentationBank) -> None:
+    def __init__(
+        self, bank: SegmentationBank, appearance: AppearanceJitter | None = None, seed: int = 0
+    ) -> None:
         arrays = bank.arrays
         self.rgb = torch.from_numpy(np.array(arrays["rgb"]))
         self.labels = torch.from_numpy(np.array(arrays["labels"]))
+        self.appearance = appearance
+        self.generator = torch.Generator().manual_seed(seed)
 
     def __len__(self) -> int:
         return len(self.rgb)
 
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         image = self.rgb[index].permute(2, 0, 1).float().div_(255)
+        if self.appearance is not None:
+            image = jitter_appearance(image, self.generator, self.appearance)
         return {"image": image, "labels": self.labels[index].long()}
 
 
@@ -175,6 +183,9 @@ class SegmentationDataModule(L.LightningDataModule):
             object of the asset root.
         asset_root: folder of the meshes (as ``PairDataModule``'s).
         clutter: how images are drawn (camera, distractors, odds of each perturbation).
+        appearance: the training images' appearance drawn afresh at each read (tone curve,
+            soft shadows, blur, noise; ``None``: as rendered); validation images stay as
+            rendered.
         image_size: the segmenter's input (the renders' longer side reduced to it).
         train_images, val_images: bank sizes (val: another seed, never trained on).
         seed: the data (which images the banks hold and the training order).
@@ -188,6 +199,7 @@ class SegmentationDataModule(L.LightningDataModule):
         distractors: list[str] | None = None,
         asset_root: str | None = None,
         clutter: ClutterConfig = ClutterConfig(),
+        appearance: AppearanceJitter | None = None,
         image_size: int = 128,
         train_images: int = 3000,
         val_images: int = 300,
@@ -214,7 +226,7 @@ class SegmentationDataModule(L.LightningDataModule):
             self.pool = other_objects(self.object_ids, asset_root)
         else:
             self.pool = load_objects(list(distractors), asset_root) if distractors else []
-        self.clutter = clutter
+        self.clutter, self.appearance = clutter, appearance
         self.image_size = image_size
         self.cache_dir = Path(cache_dir)
         check_writable(self.cache_dir, "data.cache_dir")
@@ -246,8 +258,11 @@ class SegmentationDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         for split in ("train", "val") if stage in (None, "fit") else ("val",):
             if split not in self._datasets:
+                appearance = self.appearance if split == "train" else None
                 self._datasets[split] = SegmentationDataset(
-                    self.bank(split).build(self.hparams.bank_workers)
+                    self.bank(split).build(self.hparams.bank_workers),
+                    appearance,
+                    self.hparams.seed,
                 )
 
     def _loader(self, split: str) -> DataLoader:
