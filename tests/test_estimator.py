@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import wbvs_lightning
-from tests.test_cli import ROOT
+from tests.readme import link_checkpoints, readme_example
 from wbvs_lightning.estimator import PoseEstimator
 from wbvs_lightning.geometry import rotation_translation_to_transform, transform_to_pose7
 from wbvs_lightning.servo.controllers import MIN_VISIBLE_SHARE, LearnedController, make_controller
@@ -163,17 +163,10 @@ def test_every_rolled_copy_is_turned_back_into_the_unrolled_camera(checkpoint, v
 def test_the_readme_example_runs_as_written_without_masks(
     checkpoint, learnt_segmenter, tmp_path, monkeypatch
 ):
-    readme = (ROOT / "README.md").read_text()
-    example = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
+    example = readme_example("relative_pose")
     assert len(example.splitlines()) <= 14 and "mask_" not in example  # no mask given
-    paths = (
-        re.search(r'ckpt = "([^"]+)"', example).group(1),
-        re.search(r'segmenter="([^"]+)"', example).group(1),
-    )
     monkeypatch.chdir(tmp_path)
-    for path, target in zip(paths, (checkpoint, learnt_segmenter), strict=True):
-        (tmp_path / path).parent.mkdir(parents=True)
-        (tmp_path / path).symlink_to(target)
+    link_checkpoints(example, tmp_path, checkpoint, learnt_segmenter)
     scope: dict = {}
     exec(compile(example, "README.md", "exec"), scope)
     assert scope["T_a_b"].shape == (4, 4)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_cli import ROOT
+from tests.readme import link_checkpoints, readme_example
 from wbvs_lightning.geometry import geodesic_angle, rotation_translation_to_transform
 from wbvs_lightning.geometry.rotations import axis_angle_to_matrix
 from wbvs_lightning.recipe import View
@@ -231,20 +231,11 @@ def test_the_readme_servo_example_runs_from_mitsubas_free_flying_camera(
     shrunk to 64 px at 2 samples a pixel: every answer is a status, every move finite and
     within the default bounds, and it stops at an end or after its 30 looks."""
     pytest.importorskip("mitsuba")
-    readme = (ROOT / "README.md").read_text()
-    example = next(
-        block for block in re.findall(r"```python\n(.*?)```", readme, re.S) if "load_servo" in block
-    )
+    example = readme_example("load_servo")
     assert "sapien" not in example.lower() and "PandaScene" not in example
     example = example.replace("image_size=224", "image_size=64").replace("samples=16", "samples=2")
-    paths = (
-        re.search(r'ckpt, box = "([^"]+)"', example).group(1),
-        re.search(r'segmenter="([^"]+)"', example).group(1),
-    )
     monkeypatch.chdir(tmp_path)
-    for path, target in zip(paths, (checkpoint, learnt_segmenter), strict=True):
-        (tmp_path / path).parent.mkdir(parents=True)
-        (tmp_path / path).symlink_to(target)
+    link_checkpoints(example, tmp_path, checkpoint, learnt_segmenter)
     answers = []
     step = Servo.step
 
@@ -269,10 +260,7 @@ def test_the_readme_servo_example_runs_from_mitsubas_free_flying_camera(
 def test_the_readme_servo_example_imports_no_sapien():
     """Its imports, and a Mitsuba render from a free camera, in a fresh interpreter."""
     pytest.importorskip("mitsuba")
-    readme = (ROOT / "README.md").read_text()
-    example = next(
-        block for block in re.findall(r"```python\n(.*?)```", readme, re.S) if "load_servo" in block
-    )
+    example = readme_example("load_servo")
     imports = [line for line in example.splitlines() if line.startswith(("import ", "from "))]
     script = "\n".join(
         [
