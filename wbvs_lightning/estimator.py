@@ -32,7 +32,7 @@ Array = np.ndarray | Tensor
 MIN_IMAGE_PX = 16
 
 
-def _numpy(value) -> np.ndarray:
+def to_numpy(value) -> np.ndarray:
     return np.asarray(value.detach().cpu() if isinstance(value, Tensor) else value)
 
 
@@ -80,7 +80,7 @@ def checked_intrinsics(K: Array, images: np.ndarray) -> Tensor:
     """``(B, 3, 3)`` float32 of a pinhole ``K`` ``(3, 3)`` / ``(B, 3, 3)`` for ``images``
     ``(B, H, W, 3)``; ``ValueError`` for anything else (a NaN, a zero or negative focal length,
     skew, a last row other than ``[0, 0, 1]``, a principal point outside the images)."""
-    matrix = _numpy(K)
+    matrix = to_numpy(K)
     if matrix.dtype.kind not in "fiu" or matrix.shape not in ((3, 3), (len(images), 3, 3)):
         raise ValueError(
             f"K of shape {matrix.shape} and dtype {matrix.dtype}: pass one (3, 3) pinhole "
@@ -108,7 +108,7 @@ def checked_intrinsics(K: Array, images: np.ndarray) -> Tensor:
 
 def _distances(distance: float | Array, count: int) -> Tensor:
     """``(count,)`` float64 of a finite positive distance (metres), one or one per pair."""
-    values = _numpy(distance)
+    values = to_numpy(distance)
     if values.dtype.kind not in "fiu" or values.shape not in ((), (1,), (count,)):
         raise ValueError(
             f"distance {distance!r}: pass a positive number of metres (one, or one per pair)"
@@ -124,7 +124,7 @@ def _distances(distance: float | Array, count: int) -> Tensor:
 
 def _rigid(T: Array) -> Tensor:
     """``(..., 4, 4)`` float64 of a rigid transform; ``ValueError`` otherwise."""
-    matrix = _numpy(T)
+    matrix = to_numpy(T)
     rigid = matrix.dtype.kind in "fiu" and matrix.shape[-2:] == (4, 4) and matrix.ndim in (2, 3)
     if rigid:
         matrix = matrix.astype(np.float64)
@@ -145,7 +145,7 @@ def _rigid(T: Array) -> Tensor:
 def batched_masks(masks: Array, images: np.ndarray) -> np.ndarray:
     """``(B, H, W)`` bool from masks of the images' height and width, ``(H, W)`` for one
     image; bool, or numbers that are all 0 or 1."""
-    masks = _numpy(masks)
+    masks = to_numpy(masks)
     count, height, width = images.shape[:3]
     fits = masks.shape == (count, height, width) or (count == 1 and masks.shape == (height, width))
     if not fits:

@@ -164,10 +164,6 @@ def test_a_depth_cameras_holes_are_no_depth():
     assert (servo.current.depth[0, :3] == 0).all() and np.isfinite(servo.current.depth).all()
 
 
-def _servo_with_target() -> Servo:
-    return servo_of([])
-
-
 def _bad(call, *args, **kwargs):
     return lambda: call(*args, **kwargs)
 
@@ -202,7 +198,7 @@ def servo_cases() -> dict[str, tuple]:
             "depth of shape",
         ),
         "K all zeros": (_bad(fresh.set_target, rgb, depth, np.zeros((3, 3)), mask), "pinhole"),
-        "unreachable before a look": (_bad(_servo_with_target().unreachable), "call step"),
+        "unreachable before a look": (_bad(servo_of([]).unreachable), "call step"),
         "a transposed mask": (
             _bad(fresh.set_target, rgb[:, 8:], depth[:, 8:], K, mask[:, 8:].T),
             "a mask has its image's height and width",

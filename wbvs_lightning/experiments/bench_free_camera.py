@@ -44,15 +44,16 @@ def free_episode(
     times = {"render_s": 0.0, "segment_ms": 0.0, "estimate_ms": 0.0}
     status, steps = "max_steps", 0
     for look in range(max_steps + 1):
-        size = servo.look_size
         started = time.perf_counter()
-        view = world.render_at(T_world_cam, look, size if size and size < len(target.rgb) else None)
+        view = world.render_at(T_world_cam, look, servo.look_size)
         times["render_s"] += time.perf_counter() - started
         answer = servo.step(view.rgb, view.depth, mask=view.mask if simulator else None)
         times["segment_ms"] += answer.segment_ms
         times["estimate_ms"] += answer.estimate_ms
-        if answer.done or look == max_steps:
-            status = answer.status if answer.done else status
+        if answer.done:
+            status = answer.status
+            break
+        if look == max_steps:
             break
         T_world_cam = T_world_cam @ answer.T_cur_next
         steps += 1

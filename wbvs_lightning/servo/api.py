@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..estimator import Array, batched_images, batched_masks, checked_intrinsics
+from ..estimator import Array, batched_images, batched_masks, checked_intrinsics, to_numpy
 from ..geometry import transform_interpolate, transform_to_bounded
 from ..masks import MaskPredictor
 from ..recipe import View
@@ -114,7 +114,7 @@ class ServoStep:
 def _depth(depth: Array, rgb: np.ndarray) -> np.ndarray:
     """float32 ``(H, W)`` metres of ``rgb``'s size; NaN, inf and negative values (a depth
     camera's holes) become 0, no depth."""
-    values = np.asarray(depth.detach().cpu() if isinstance(depth, torch.Tensor) else depth)
+    values = to_numpy(depth)
     if values.dtype.kind not in "fiu" or values.shape != rgb.shape[1:3]:
         raise ValueError(
             f"depth of shape {values.shape} and dtype {values.dtype}: pass metres along the "
@@ -157,8 +157,11 @@ class Servo:
     @property
     def look_size(self) -> int | None:
         """The size (px) the next image may be reduced to, where the stage acting next needs
-        less than the camera's resolution; ``None``: the camera's own."""
-        return self.controller.look_size()
+        less than the camera's resolution (the target image's); ``None``: the camera's own."""
+        size = self.controller.look_size()
+        if size is None or (self.target is not None and size >= len(self.target.rgb)):
+            return None
+        return size
 
     @property
     def settling(self) -> bool:

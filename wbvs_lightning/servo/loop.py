@@ -253,8 +253,7 @@ class EpisodeRun:
         self.full_move = True  # whether the arm made the whole of the last move
 
     def _look_size(self) -> int | None:
-        size = self.servo.look_size if self.config.reduced_looks else None
-        return size if size is not None and size < self.world.config.image_size else None
+        return self.servo.look_size if self.config.reduced_looks else None
 
     def _add(self, view: View) -> float:
         return float(
