@@ -102,8 +102,9 @@ def fit(tmp_path: Path, *extra: str) -> Path:
         ["-c", str(ROOT / "sweeps" / "abs_pose.yaml")],
         ["-c", str(ROOT / "sweeps" / "mlp.yaml")]
         + ["--data.render.image_size=32", "--trainer.max_steps=3"],
+        ["-c", str(ROOT / "sweeps" / "appearance.yaml")],
     ],
-    ids=["group", "rpr", "abs_pose", "mlp"],
+    ids=["group", "rpr", "abs_pose", "mlp", "appearance"],
 )
 def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
     run = fit(tmp_path, *extra)

@@ -6,6 +6,7 @@ import torch
 
 from wbvs_lightning.data import PairConfig, PairDataModule, ViewBank
 from wbvs_lightning.data import sources as sources_module
+from wbvs_lightning.data.appearance import AppearanceJitter
 from wbvs_lightning.data.pairs import anchor_indices
 from wbvs_lightning.recipe import RenderConfig
 from wbvs_lightning.sim.assets import AssetError
@@ -299,3 +300,28 @@ def test_bad_values_fail_before_work(tmp_path):
 def test_iterating_a_split_yields_its_length(tmp_path):
     dataset = datamodule(tmp_path).dataset("val")
     assert len(list(dataset)) == len(dataset) == 4
+
+
+def test_appearance_changes_training_images_alone_keeping_pairs_and_background(tmp_path):
+    pair = PairConfig(centering=True, object_size=0.6, mask_background=True)
+    arguments = dict(mode="bank", views_per_object=9, pair=pair, precompute_views=True)
+    plain = datamodule(tmp_path, **arguments)
+    jitter = AppearanceJitter(
+        tone_probability=1, shadow_probability=1, blur_probability=1, noise_probability=1
+    )
+    changed = datamodule(tmp_path, **arguments, appearance=jitter)
+    for index in (0, 5, 17):
+        a, b = plain.dataset("train")[index], changed.dataset("train")[index]
+        assert torch.equal(a["pose"], b["pose"]) and torch.equal(a["mask_src"], b["mask_src"])
+        for side in ("src", "tar"):
+            image, mask = b[f"image_{side}"], b[f"mask_{side}"]
+            assert image.min() >= 0 and image.max() <= 1
+            assert (image[:, ~mask] == 0).all()  # the masked background stays black
+            assert (image - a[f"image_{side}"]).abs()[:, mask].mean() > 0.01
+        # each image its own change: the pair's two differ in how they were changed
+        gains = [(b[f"image_{s}"].mean() / a[f"image_{s}"].mean()).item() for s in ("src", "tar")]
+        assert abs(gains[0] - gains[1]) > 1e-3
+    again = datamodule(tmp_path, **arguments, appearance=jitter).dataset("train")[5]
+    assert torch.equal(again["image_src"], changed.dataset("train")[5]["image_src"])
+    val = (plain.dataset("val")[0], changed.dataset("val")[0])
+    assert torch.equal(val[0]["image_src"], val[1]["image_src"])

@@ -33,10 +33,15 @@ class Scripted(Controller):
 
     name = "scripted"
 
-    def __init__(self, moves: list[np.ndarray | None], final: bool = True) -> None:
-        self.moves, self.final = list(moves), final
+    def __init__(
+        self, moves: list[np.ndarray | None], final: bool = True, turn_deg: float | None = None
+    ) -> None:
+        self.moves, self.final, self.turn_deg = list(moves), final, turn_deg
         self.intrinsics: list[np.ndarray] = []
         self.returns = self.resets = 0
+
+    def learned_turn_deg(self, current: View, target: View) -> float | None:
+        return self.turn_deg
 
     def reset(self) -> None:
         self.resets += 1
@@ -62,8 +67,10 @@ def textured(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rgb, np.where(mask, 0.5, 0.0).astype(np.float32), mask
 
 
-def servo_of(moves, config: ServoConfig = ServoConfig(), final: bool = True) -> Servo:
-    servo = Servo(Scripted(moves, final), config=config)
+def servo_of(
+    moves, config: ServoConfig = ServoConfig(), final: bool = True, turn_deg: float | None = None
+) -> Servo:
+    servo = Servo(Scripted(moves, final, turn_deg), config=config)
     rgb, depth, mask = textured(0)
     servo.set_target(rgb, depth, K, mask)
     return servo
@@ -88,6 +95,37 @@ def test_a_small_final_move_ends_converged_on_the_next_look_only_where_the_image
     off = servo_of([move(0.1)], ServoConfig(agree_ncc=0))
     look(off)
     assert look(off, seed=1).status == "converged"  # no check
+
+
+@pytest.mark.parametrize(
+    ("turn_deg", "agree_turn_deg", "own_share", "end"),
+    [
+        (None, 90.0, 0.6, "converged"),
+        (20.0, 90.0, 0.6, "converged"),
+        (170.0, 90.0, 0.6, "uncertain"),
+        (170.0, 90.0, 1.0, "converged"),
+        (170.0, 180.0, 0.6, "converged"),
+    ],
+)
+def test_the_learned_stage_vetoes_an_end_where_it_sees_a_large_turn_left(
+    turn_deg, agree_turn_deg, own_share, end
+):
+    """A look that agrees with the target, but not near-perfectly (``own_share`` of the
+    target's texture: NCC 0.83, between ``agree_ncc`` and ``sure_ncc``), ends ``uncertain``
+    where the learned stage estimates the target half a turn away (a can printed alike on both
+    sides); no learned stage, or one that cannot act (``None``), leaves the image check alone,
+    and the target's own image (NCC 1) overrules the learned stage."""
+    config = ServoConfig(agree_turn_deg=agree_turn_deg)
+    servo = servo_of([move(0.1)], config, turn_deg=turn_deg)
+    look(servo)
+    (own, depth, mask), (other, _, _) = textured(0), textured(1)
+    rgb = (own_share * own + (1 - own_share) * other.astype(np.float64)).astype(np.uint8)
+    answer = servo.step(rgb, depth, mask=mask)
+    assert answer.status == end
+    # what decided it comes with the end
+    assert answer.agreement == pytest.approx(0.83 if own_share < 1 else 1, abs=0.03)
+    asked = turn_deg is not None and agree_turn_deg < 180
+    assert answer.learned_turn_deg == turn_deg if asked else math.isnan(answer.learned_turn_deg)
 
 
 def test_a_large_move_is_not_the_end_and_a_move_is_in_the_current_cameras_frame():
@@ -185,6 +223,14 @@ def servo_cases() -> dict[str, tuple]:
         ),
         "a gain above 1": (_bad(ServoConfig, fine_gain=1.5), "must lie in (0, 1]"),
         "an image check of 1": (_bad(ServoConfig, agree_ncc=1.0), "must lie in [0, 1)"),
+        "a sure agreement below the check": (
+            _bad(ServoConfig, agree_ncc=0.8, sure_ncc=0.7),
+            "must lie in [agree_ncc=0.8, 1]",
+        ),
+        "a learned check of 0 deg": (
+            _bad(ServoConfig, agree_turn_deg=0.0),
+            "must lie in (0, 180] (180: no check)",
+        ),
         "a look before the target": (
             _bad(fresh.step, rgb, depth, mask=mask),
             "call set_target",

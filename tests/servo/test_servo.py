@@ -212,9 +212,16 @@ def test_wrong_checkpoint_kind_is_refused(tmp_path):
         command.T_world_cam[:3, :3] @ command.T_world_cam[:3, :3].T, np.eye(3), atol=1e-4
     )
     assert np.linalg.norm(command.T_world_cam[:3, 3] - start[:3, 3]) < 0.5
+    # its second opinion on an end: the turn of that command, the hybrid's the same
+    turn = math.degrees(
+        math.acos(np.clip((np.trace(command.T_world_cam[:3, :3] @ start[:3, :3].T) - 1) / 2, -1, 1))
+    )
+    assert controller.learned_turn_deg(view, view) == pytest.approx(turn, abs=1e-3)
+    assert hybrid.learned_turn_deg(view, view) == pytest.approx(turn, abs=1e-3)
     # an object seen without valid depth (holes over its pixels) cannot be placed: no move
     holes = dataclasses.replace(view, depth=np.where(view.mask, 0.0, view.depth))
     assert controller.command(holes, view) is None
+    assert controller.learned_turn_deg(holes, view) is None
     # the batch goes to the model's device
     controller.model.to("meta")
     assert controller._prepare(view, controller.K)["image"].device.type == "meta"
@@ -517,7 +524,7 @@ def test_apparent_size_is_the_same_from_twice_as_far_and_counts_only_valid_depth
     assert apparent_size(holes) is None
 
 
-class ScriptedCoarse:
+class ScriptedCoarse(Controller):
     """A coarse stage whose commanded moves shrink by the scripted rotations (deg) about z."""
 
     name = "scripted"

@@ -1,6 +1,7 @@
 """The camera seam: the servo loop runs on any ``World``, not only SAPIEN's scene."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -114,8 +115,9 @@ def test_an_end_on_an_image_that_disagrees_is_uncertain_not_converged(assets, ki
     world = OtherSideWorld(kinematics)
     result = run_episode(episode, assets[0], world, kinematics, OracleController())
     assert result.status == "uncertain" and result.add < 1e-3  # there, but the image says not
+    assert abs(result.end_ncc) < 0.2 and math.isnan(result.end_turn_deg)  # oracle: no opinion
     unchecked = LoopConfig(agree_ncc=0.0)
     result = run_episode(episode, assets[0], world, kinematics, OracleController(), unchecked)
-    assert result.status == "converged"
+    assert result.status == "converged" and math.isnan(result.end_ncc)
     with pytest.raises(ValueError, match="agree_ncc=1.0 must lie in"):
         LoopConfig(agree_ncc=1.0)

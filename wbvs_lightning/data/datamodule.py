@@ -11,6 +11,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from ..files import check_writable
 from ..recipe import DEFAULT_OBJECTS, InputRecipe, PairConfig, RenderConfig
 from ..sim.assets import load_objects
+from .appearance import AppearanceJitter, jitter_appearance
 from .folders import FolderSource, read_views_folder, split_views
 from .pairs import prepared_to_pair, views_to_pair
 from .sources import OnlineSource, ViewBank
@@ -32,7 +33,11 @@ class PairDataset(Dataset):
     ``(seed, i)`` and the weights.
 
     With ``anchor_share`` (bank and folder sources), that share of the pairs take their source
-    view among each object's ``anchor_views`` views nearest its view 0 (``anchor_indices``)."""
+    view among each object's ``anchor_views`` views nearest its view 0 (``anchor_indices``).
+
+    With ``appearance``, each of a pair's two images gets its own appearance change
+    (``appearance.jitter_appearance``, drawn from ``(seed, i)`` too), the background kept
+    black where the pair masks it."""
 
     def __init__(
         self,
@@ -43,8 +48,10 @@ class PairDataset(Dataset):
         precompute_views: bool = False,
         anchor_share: float = 0.0,
         anchor_views: int = 32,
+        appearance: AppearanceJitter | None = None,
     ) -> None:
         self.source = source
+        self.appearance = appearance
         self.anchor_share = anchor_share
         self.anchor_views = anchor_views
         self.object_weights: np.ndarray | None = None
@@ -73,6 +80,18 @@ class PairDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, int(index)])
+        sample = self._pair(rng)
+        if self.appearance is None:
+            return sample
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        for side in ("src", "tar"):
+            image = jitter_appearance(sample[f"image_{side}"], generator, self.appearance)
+            if self.pair.mask_background:
+                image = image * sample[f"mask_{side}"][None]
+            sample[f"image_{side}"] = image
+        return sample
+
+    def _pair(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         if self.object_weights is None:
             object_index = int(rng.integers(self.num_objects))
         else:
@@ -166,6 +185,10 @@ class PairDataModule(L.LightningDataModule):
             axis), ``L_equi``'s pull on each feature averages out over its partners; partners
             gathered about one view keep it pointing at that view's turn.
         anchor_views: how many views form an object's anchor set (>= 1).
+        appearance: the training pairs' images get an appearance change each, drawn afresh
+            for every pair (tone curve, exposure, soft shadow, blur, noise:
+            ``appearance.AppearanceJitter``), for cameras unlike the renderer; validation and
+            test pairs stay as rendered.
         precompute_views: in ``bank`` mode, centre and resize every bank view once per process
             and keep them in memory (uint8, ``4 * image_size**2`` bytes a view; refused beyond
             half the available memory), so that a pair costs two look-ups instead of two warps
@@ -193,6 +216,7 @@ class PairDataModule(L.LightningDataModule):
         precompute_views: bool = False,
         anchor_share: float = 0.0,
         anchor_views: int = 32,
+        appearance: AppearanceJitter | None = None,
     ) -> None:
         super().__init__()
         if mode not in ("online", "bank", "folder"):
@@ -228,6 +252,7 @@ class PairDataModule(L.LightningDataModule):
             raise ValueError(f"data.objects names one object twice: {self.object_ids}")
         self.render = render
         self.pair = pair
+        self.appearance = appearance
         self.mode = mode
         self.seed = seed
         self.batch_size = batch_size
@@ -301,6 +326,7 @@ class PairDataModule(L.LightningDataModule):
                 self.hparams.precompute_views or self.mode == "folder",
                 anchor_share=self.hparams.anchor_share if split == "train" else 0.0,
                 anchor_views=self.hparams.anchor_views,
+                appearance=self.appearance if split == "train" else None,
             )
         return self._datasets[split]
 

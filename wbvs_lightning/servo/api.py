@@ -47,8 +47,13 @@ class ServoConfig:
     ends the servo once its estimated move is below ``stop_translation_m`` and
     ``stop_rotation_deg``: the next look, if the arm made that move in full, ends it
     ``converged`` where the object's whole appearance agrees with the target image's
-    (``metrics.appearance_agreement`` at least ``agree_ncc``; 0: no check), else ``uncertain``
-    (a fine stage's matches can agree on the wrong side of a symmetric-looking object). Where
+    (``metrics.appearance_agreement`` at least ``agree_ncc``; 0: no check), else
+    ``uncertain``: a fine stage's matches can agree on the wrong side of a symmetric-looking
+    object. An agreement below ``sure_ncc`` is not proof enough: the learned stage, asked on
+    that look, must then estimate a turn to the target below ``agree_turn_deg`` (180: no
+    check). A can printed alike on both sides, seen half a turn off, passes the first check,
+    not the second; the learned stage's estimate, far off now and then where the image
+    agrees, does not overrule a near-perfect image. Where
     it cannot act just after a move (the move lost the object: a wrong estimate), it first
     moves back (``return``) and makes the next move at half the length, up to ``returns``
     times in a row; otherwise it holds still (``hold``) up to ``hold_steps`` looks in a row
@@ -61,6 +66,8 @@ class ServoConfig:
     hold_steps: int = 5
     returns: int = 2
     agree_ncc: float = 0.75
+    sure_ncc: float = 0.95
+    agree_turn_deg: float = 90.0
     max_translation_m: float = 1.0
     max_rotation_deg: float = 180.0
 
@@ -76,6 +83,15 @@ class ServoConfig:
             raise ValueError(f"returns={self.returns} must be >= 0")
         if not 0 <= self.agree_ncc < 1:
             raise ValueError(f"agree_ncc={self.agree_ncc} must lie in [0, 1) (0: no check)")
+        if not self.agree_ncc <= self.sure_ncc <= 1:
+            raise ValueError(
+                f"sure_ncc={self.sure_ncc} must lie in [agree_ncc={self.agree_ncc}, 1] (1: the "
+                "learned stage is asked on every end)"
+            )
+        if not 0 < self.agree_turn_deg <= 180:
+            raise ValueError(
+                f"agree_turn_deg={self.agree_turn_deg} must lie in (0, 180] (180: no check)"
+            )
         if not (self.max_translation_m > 0 and 0 < self.max_rotation_deg <= 180):
             raise ValueError(
                 f"max_translation_m={self.max_translation_m} must be > 0 and "
@@ -99,12 +115,17 @@ class ServoStep:
     the object), ``hold`` (stay and look again), or the end: ``converged``, ``uncertain``
     (settled, but the image disagrees with the target), ``lost`` (the object not seen for
     ``hold_steps`` looks), ``unreachable`` (``Servo.unreachable``: no other move is left).
-    ``segment_ms`` / ``estimate_ms``: the time of this look's segmentation and decision."""
+    ``segment_ms`` / ``estimate_ms``: the time of this look's segmentation and decision. At
+    an end after a small final move, what decided it: ``agreement``, the image check's NCC,
+    and ``learned_turn_deg``, the learned stage's estimate of the turn left (NaN where not
+    made)."""
 
     T_cur_next: np.ndarray
     status: str
     segment_ms: float = 0.0
     estimate_ms: float = 0.0
+    agreement: float = math.nan
+    learned_turn_deg: float = math.nan
 
     @property
     def done(self) -> bool:
@@ -213,8 +234,12 @@ class Servo:
         self.current, segment_s = self._view(image, depth, mask, T_world_cam, self.object_id)
         if self._settling and full_move:
             self._settling = False
-            end = "converged" if self._agrees() else "uncertain"
-            return self._answer(ServoStep(IDENTITY.copy(), end, 1000 * segment_s))
+            started = time.perf_counter()
+            agreement, turn = self._end_check()
+            estimate_ms = 1000 * (time.perf_counter() - started)
+            end = "converged" if self._agrees(agreement, turn) else "uncertain"
+            answer = ServoStep(IDENTITY.copy(), end, 1000 * segment_s, estimate_ms, agreement, turn)
+            return self._answer(answer)
         self._settling = False
         started = time.perf_counter()
         command = self.controller.command(self.current, self.target)
@@ -311,13 +336,29 @@ class Servo:
         self.held += 1
         return ServoStep(IDENTITY.copy(), "lost" if self.held > self.config.hold_steps else "hold")
 
-    def _agrees(self) -> bool:
-        """Whether the last look shows the object as the target image does, as a whole."""
-        if self.config.agree_ncc == 0:
+    def _end_check(self) -> tuple[float, float]:
+        """The last look's agreement with the target image (``metrics.appearance_agreement``)
+        and the learned stage's estimate of the turn left (deg; NaN where it cannot act or
+        there is none), each NaN where its check is off."""
+        config, current, target = self.config, self.current, self.target
+        agreement = math.nan
+        if config.agree_ncc > 0:
+            agreement = appearance_agreement(current.rgb, current.mask, target.rgb, target.mask)
+        turn = None
+        if config.agree_turn_deg < 180:
+            turn = self.controller.learned_turn_deg(current, target)
+        return agreement, math.nan if turn is None else turn
+
+    def _agrees(self, agreement: float, turn: float) -> bool:
+        """Whether the object looks as in the target image, as a whole (NaN: not checked),
+        and, short of a near-perfect agreement, the learned stage (NaN: none or it cannot
+        act) finds no large turn left."""
+        config = self.config
+        if agreement < config.agree_ncc:
+            return False
+        if agreement >= config.sure_ncc:
             return True
-        current, target = self.current, self.target
-        agreement = appearance_agreement(current.rgb, current.mask, target.rgb, target.mask)
-        return agreement >= self.config.agree_ncc
+        return not turn >= config.agree_turn_deg  # NaN: no second opinion
 
 
 def load_servo(

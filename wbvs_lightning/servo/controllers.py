@@ -8,6 +8,7 @@ Every controller sees the scene's one wrist camera; a learned one prepares the v
 training renders were prepared (``PoseEstimator``).
 """
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -67,6 +68,12 @@ class Controller:
     def look_size(self) -> int | None:
         """The image size (px) the next current image needs to have, where this controller
         needs less than the camera's resolution; ``None``: the camera's own."""
+        return None
+
+    def learned_turn_deg(self, current: View, target: View) -> float | None:
+        """The learned stage's estimate of the rotation (deg) between the two views' cameras,
+        a second opinion on a fine stage's end; ``None`` where there is no learned stage or it
+        cannot act on ``current``."""
         return None
 
 
@@ -218,6 +225,16 @@ class LearnedController(Controller):
         """The training renders' size: the model reduces every image to that camera."""
         return self.render.render_size
 
+    def learned_turn_deg(self, current: View, target: View) -> float | None:
+        command = self.command(current, target)
+        if command is None:
+            return None
+        rotation, _ = pose_errors(
+            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
+            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
+        )
+        return math.degrees(float(rotation[0]))
+
 
 class HybridController(Controller):
     """``ours+vs`` / ``rpr+vs`` / ``abs+vs``: the learned coarse stage brings the camera near, a
@@ -298,6 +315,9 @@ class HybridController(Controller):
         """The coarse stage's size until the hand-over, then the camera's own for the fine
         stage."""
         return None if self.handed_over else self.coarse.look_size()
+
+    def learned_turn_deg(self, current: View, target: View) -> float | None:
+        return self.coarse.learned_turn_deg(current, target)
 
     def _move(self, command: Command, current: View) -> float:
         """The commanded move in units of the hand-over thresholds: below 1 is small."""

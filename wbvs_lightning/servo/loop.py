@@ -109,6 +109,8 @@ class EpisodeResult:
     coarse_estimate_ms: float  # the part of estimate_ms on coarse steps
     ik_ms: float  # summed over the steps' IK solves (back-offs included)
     segment_ms: float  # summed over the current images' segmentation (0: the simulator's masks)
+    end_ncc: float = math.nan  # an end after a small final move: its image check's NCC
+    end_turn_deg: float = math.nan  # and the learned stage's estimate of the turn left there
     views: list[View] = field(default_factory=list, repr=False)
     step_adds: list[float] = field(default_factory=list, repr=False)  # per view after target
 
@@ -251,6 +253,7 @@ class EpisodeRun:
         self.stages, self.backoffs, self.held = "", 0, 0
         self.moved_from: np.ndarray | None = None  # the joints the last move started from
         self.full_move = True  # whether the arm made the whole of the last move
+        self.end_check = math.nan, math.nan  # ServoStep.agreement, .learned_turn_deg at the end
 
     def _look_size(self) -> int | None:
         return self.servo.look_size if self.config.reduced_looks else None
@@ -274,6 +277,7 @@ class EpisodeRun:
         self.times.estimate += answer.estimate_ms / 1000
         self.current = self.views[-1] = self.servo.current  # with the mask the servo acted on
         if answer.status in ("converged", "uncertain"):
+            self.end_check = answer.agreement, answer.learned_turn_deg
             return answer.status
         if answer.status == "coarse":
             self.times.coarse += answer.estimate_ms / 1000
@@ -362,6 +366,8 @@ class EpisodeRun:
             coarse_estimate_ms=1000 * self.times.coarse,
             ik_ms=1000 * self.times.ik,
             segment_ms=1000 * self.times.segment,
+            end_ncc=self.end_check[0],
+            end_turn_deg=self.end_check[1],
             views=self.views,
             step_adds=self.step_adds,
         )

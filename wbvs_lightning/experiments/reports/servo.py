@@ -25,7 +25,7 @@ NUMERIC = {
     **{
         name: float
         for name in CSV_FIELDS
-        if name.endswith(("_ms", "_deg", "_m")) or name in ("add", "add_s", "start_add")
+        if name.endswith(("_ms", "_deg", "_m")) or name in ("add", "add_s", "start_add", "end_ncc")
     },
 }
 TOLERANCES = np.linspace(0.0, 0.10, 101)
