@@ -67,7 +67,7 @@ class ServoConfig:
     returns: int = 2
     agree_ncc: float = 0.75
     sure_ncc: float = 0.95
-    agree_turn_deg: float = 90.0
+    agree_turn_deg: float = 120.0
     max_translation_m: float = 1.0
     max_rotation_deg: float = 180.0
 
