@@ -113,8 +113,9 @@ class ServoStep:
     camera's frame (the identity unless ``status`` is a move), and ``status``: ``coarse`` /
     ``fine`` (that stage's move), ``return`` (back to where the last move started: it lost
     the object), ``hold`` (stay and look again), or the end: ``converged``, ``uncertain``
-    (settled, but the image, or the learned stage, disagrees with the target), ``lost`` (the object not seen for
-    ``hold_steps`` looks), ``unreachable`` (``Servo.unreachable``: no other move is left).
+    (settled, but the image, or the learned stage, disagrees with the target), ``lost`` (the
+    object not seen for ``hold_steps`` looks), ``unreachable`` (``Servo.unreachable``: no other
+    move is left).
     ``segment_ms`` / ``estimate_ms``: the time of this look's segmentation and decision. At
     an end after a small final move, what decided it: ``agreement``, the image check's NCC,
     and ``learned_turn_deg``, the learned stage's estimate of the turn left (NaN where not
