@@ -28,6 +28,7 @@ from ..servo.episodes import (
     Episode,
     EpisodeError,
     check_joints,
+    first_per_object,
     load_episodes,
     resolve_episodes_path,
 )
@@ -185,7 +186,7 @@ def run_benchmark(
         done = {row["episode_id"] for row in read_results(csv_path, repair=True)}
         todo = [e for e in episodes if e.id not in done]
         bar = tqdm(todo, desc=f"servo {controller.name}", disable=None if progress else True)
-        stripped = first_of_each_object(episodes, strips)
+        stripped = {episode.id for episode in first_per_object(episodes, strips)}
         for episode, result in run_episodes(
             bar,
             assets,
@@ -259,14 +260,6 @@ def check_segmenter_objects(
     predicted.predictor.check_objects(
         sorted({e.object_id for e in episodes}), f"the objects of {source.name}"
     )
-
-
-def first_of_each_object(episodes: list[Episode], count: int) -> set[int]:
-    """The ids of each object's first ``count`` episodes (in file order)."""
-    ids: dict[str, list[int]] = {}
-    for episode in episodes:
-        ids.setdefault(episode.object_id, []).append(episode.id)
-    return {i for first in ids.values() for i in first[:count]}
 
 
 def run_episodes(

@@ -77,6 +77,15 @@ class Controller:
         return None
 
 
+def commanded_move(command: Command, current: View) -> tuple[float, float]:
+    """The rotation (deg) and translation (m) from ``current``'s camera to the commanded one."""
+    rotation, translation = pose_errors(
+        torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
+        torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
+    )
+    return math.degrees(float(rotation[0])), float(translation[0])
+
+
 def view_intrinsics(K: np.ndarray | None, view: View, target: View) -> np.ndarray | None:
     """``K`` of ``target``'s resolution turned into ``view``'s, the same camera streaming fewer
     pixels: focal lengths and principal point scaled by the ratio of the image sizes (exact
@@ -227,13 +236,7 @@ class LearnedController(Controller):
 
     def learned_turn_deg(self, current: View, target: View) -> float | None:
         command = self.command(current, target)
-        if command is None:
-            return None
-        rotation, _ = pose_errors(
-            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
-            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
-        )
-        return math.degrees(float(rotation[0]))
+        return None if command is None else commanded_move(command, current)[0]
 
 
 class HybridController(Controller):
@@ -321,14 +324,8 @@ class HybridController(Controller):
 
     def _move(self, command: Command, current: View) -> float:
         """The commanded move in units of the hand-over thresholds: below 1 is small."""
-        rotation, translation = pose_errors(
-            torch.from_numpy(np.asarray(command.T_world_cam, np.float64))[None],
-            torch.from_numpy(np.asarray(current.T_world_cam, np.float64))[None],
-        )
-        return max(
-            float(np.degrees(float(rotation[0]))) / self.handover_deg,
-            float(translation[0]) / self.handover_m,
-        )
+        rotation_deg, translation_m = commanded_move(command, current)
+        return max(rotation_deg / self.handover_deg, translation_m / self.handover_m)
 
     def unreachable(self, current: View, target: View) -> Command | None:
         """An unreachable coarse command is a wrong estimate (the target is reachable): the
