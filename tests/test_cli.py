@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,9 @@ from lightning.pytorch.callbacks import Callback
 
 from wbvs_lightning.cli import TOOLS, lightning_cli
 from wbvs_lightning.models import AbsolutePoseModule, DivergenceError, EquivariantModule, RPRModule
+from wbvs_lightning.nets import MLPTransformer
 from wbvs_lightning.recipe import InputRecipe
+from wbvs_lightning.runs import load_run
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = str(ROOT / "sweeps" / "centering.yaml")
@@ -100,11 +103,9 @@ def fit(tmp_path: Path, *extra: str) -> Path:
         [],
         ["-c", str(ROOT / "sweeps" / "rpr.yaml")],
         ["-c", str(ROOT / "sweeps" / "abs_pose.yaml")],
-        ["-c", str(ROOT / "sweeps" / "mlp.yaml")]
-        + ["--data.render.image_size=32", "--trainer.max_steps=3"],
         ["-c", str(ROOT / "sweeps" / "appearance.yaml")],
     ],
-    ids=["group", "rpr", "abs_pose", "mlp", "appearance"],
+    ids=["group", "rpr", "abs_pose", "appearance"],
 )
 def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
     run = fit(tmp_path, *extra)
@@ -129,6 +130,26 @@ def test_short_fit_saves_config_checkpoints_and_metrics(tmp_path, extra):
         else EquivariantModule
     )
     assert module.__name__ in saved["model"]["class_path"]
+
+
+def test_the_paper_networks_fit_starts_from_a_fit_and_holds_its_weights(tmp_path, checkpoint):
+    """``sweeps/mlp.yaml``: the extractor starts from another fit's checkpoint and, while held,
+    keeps its trunk (weights and statistics) as saved while ``h`` learns; the run reloads once
+    that file is gone; without it the fit is refused, saying what to set."""
+    pretext = tmp_path / "pretext.ckpt"
+    shutil.copy(checkpoint, pretext)
+    mlp = ["-c", str(ROOT / "sweeps" / "mlp.yaml"), "--model.init_args.hold_pretrained_steps=3"]
+    run = fit(tmp_path, *mlp, f"--model.init_args.extractor.init_args.weights={pretext}")
+    saved = torch.load(pretext, weights_only=True)["state_dict"]
+    pretext.unlink()
+    model = load_run(run / "checkpoints" / "last.ckpt").model
+    assert isinstance(model.transformer, MLPTransformer) and model.transformer.points is not None
+    extractor = {k: v for k, v in model.state_dict().items() if k.startswith("extractor.")}
+    assert len(extractor) > 100  # the trunk and the MLP, every one as the other fit saved it
+    assert all(torch.equal(value, saved[key]) for key, value in extractor.items())
+    assert model.transformer.net[-1].weight.abs().sum() > 0  # h learnt (it starts at zero)
+    with pytest.raises(ValueError, match="extractor.init_args.weights"):
+        fit(tmp_path / "without", *mlp)
 
 
 def test_fit_learns_on_a_fixed_batch():

@@ -278,6 +278,18 @@ CASES = {
         "multiple of 3",
     ),
     "unknown backbone": (fit("--model.init_args.extractor.init_args.backbone=vgg"), "vgg"),
+    "extractor weights not a file": (
+        fit("--model.init_args.extractor.init_args.weights=nowhere.ckpt"),
+        "nor a checkpoint file",
+    ),
+    "held weights that are not there": (
+        fit("--model.init_args.hold_pretrained_steps=5"),
+        "set model.init_args.extractor.init_args.weights",
+    ),
+    "MLP h on points not a multiple of 3": (
+        fit("-c", "sweeps/mlp.yaml", "--model.init_args.extractor.init_args.feature_dim=10"),
+        "embedding='points' reads f as K 3-D points",
+    ),
     "unknown object": (fit("--data.objects=[999_foo]"), "999_foo"),
     "missing asset folder": (fit("--data.asset_root=/nowhere"), "/nowhere"),
     "servo without a checkpoint": (["servo", "--controller", "ours"], "needs --ckpt"),

@@ -53,6 +53,17 @@ def net_configs(model_config: dict) -> dict[str, dict]:
     return {key: arguments[key] for key in NET_ARGUMENTS if isinstance(arguments.get(key), dict)}
 
 
+def without_start_weights(nets: dict[str, dict]) -> dict[str, dict]:
+    """``nets`` (``net_configs``) with their starting weights off (``weights``: ImageNet's, or
+    another fit's checkpoint): a checkpoint holds its own, so none is downloaded or looked for."""
+    return {
+        key: {**net, "init_args": {**net["init_args"], "weights": None}}
+        if net.get("init_args", {}).get("weights") is not None
+        else net
+        for key, net in nets.items()
+    }
+
+
 def _legacy_nets(checkpoint: Path) -> dict[str, dict]:
     """Nets of a checkpoint saved before they were recorded in it: from the run's config.yaml."""
     config = checkpoint.parent.parent / "config.yaml"
@@ -107,7 +118,8 @@ def load_run(checkpoint: str | Path) -> TrainedRun:
         raise RunError(
             f"{checkpoint} holds a {saved['_class_path']}, not one of {', '.join(MODULES)}"
         )
-    nets = {} if "extractor" in saved else _legacy_nets(checkpoint)
+    nets = net_configs({"init_args": saved}) if "extractor" in saved else _legacy_nets(checkpoint)
+    nets = without_start_weights(nets)
     source: Path | io.BytesIO = checkpoint
     if "recipe" not in saved:  # saved before models kept one recipe for image_size and centred
         for key in ("image_size", "centred"):

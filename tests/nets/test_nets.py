@@ -1,5 +1,6 @@
 import copy
 import math
+import re
 
 import pytest
 import torch
@@ -129,6 +130,21 @@ def test_mlp_transformer_is_residual():
     torch.testing.assert_close(h(f, p), f + residual, atol=1e-5, rtol=1e-5)
 
 
+def test_mlp_transformer_can_read_features_as_a_group_models_orthonormal_points():
+    raw = torch.randn(5, 12, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(MLPTransformer(12).embed(raw), raw)  # the paper's: as it is
+    points = MLPTransformer(12, embedding="points").embed(raw)
+    assert torch.equal(points, GroupTransformer(12).embed(raw))
+    frames = points.view(5, 4, 3)
+    torch.testing.assert_close(
+        frames.transpose(1, 2) @ frames, torch.eye(3).expand(5, 3, 3) / 3, atol=1e-5, rtol=0
+    )
+    with pytest.raises(ValueError, match="multiple of 3"):
+        MLPTransformer(10, embedding="points")
+    with pytest.raises(ValueError, match="'plain' or 'points'"):
+        MLPTransformer(9, embedding="qr")
+
+
 def test_identity_pose_is_learnable():
     torch.manual_seed(0)
     h = MLPTransformer(feature_dim=8, hidden_dim=32)
@@ -211,3 +227,72 @@ def test_rpr_outputs_a_canonical_unit_quaternion():
     assert out.shape == (4, 7)
     assert torch.allclose(out[:, 3:].norm(dim=-1), torch.ones(4), atol=1e-5)
     assert (out[:, 3] >= 0).all()
+
+
+def save_fit_checkpoint(path, extractor: FeatureExtractor, prefix: str = "extractor.") -> str:
+    """A checkpoint file as a fit writes it, holding ``extractor``'s weights under ``prefix``."""
+    state = {prefix + key: value for key, value in extractor.state_dict().items()}
+    torch.save({"state_dict": state, "hyper_parameters": {}}, path)
+    return str(path)
+
+
+def fitted_extractor(feature_dim: int = 9) -> FeatureExtractor:
+    torch.manual_seed(0)
+    extractor = FeatureExtractor(feature_dim, backbone="mobilenet_v3_small", hidden_dim=16)
+    with torch.no_grad():  # statistics unlike a fresh net's, so that buffers are seen loaded
+        for layer in extractor.modules():
+            if isinstance(layer, torch.nn.modules.batchnorm._BatchNorm):
+                layer.running_mean.uniform_(-1, 1)
+    return extractor
+
+
+def test_extractor_starts_from_a_fits_checkpoint(tmp_path):
+    fitted = fitted_extractor()
+    path = save_fit_checkpoint(tmp_path / "fit.ckpt", fitted)
+    same = FeatureExtractor(9, backbone="mobilenet_v3_small", hidden_dim=16, weights=path)
+    assert same.pretrained == ["trunk", "mlp.0", "mlp.1", "mlp.3", "mlp.4", "mlp.6"]
+    for key, value in fitted.state_dict().items():
+        assert torch.equal(same.state_dict()[key], value), key
+    # another feature size: every layer but the last, which starts fresh
+    wider = FeatureExtractor(12, backbone="mobilenet_v3_small", hidden_dim=16, weights=path)
+    assert wider.pretrained == ["trunk", "mlp.0", "mlp.1", "mlp.3", "mlp.4"]
+    assert torch.equal(wider.mlp[4].running_mean, fitted.mlp[4].running_mean)
+    # an extractor nested deeper in its module; another MLP width: the trunk alone
+    nested = save_fit_checkpoint(tmp_path / "nested.ckpt", fitted, prefix="module.extractor.")
+    trunk = FeatureExtractor(9, backbone="mobilenet_v3_small", weights=nested)
+    assert trunk.pretrained == ["trunk"]
+    assert torch.equal(trunk.trunk.features[0][0].weight, fitted.trunk.features[0][0].weight)
+
+
+@pytest.mark.parametrize(
+    "weights, message",
+    [
+        ("nowhere.ckpt", "neither null, 'imagenet' nor a checkpoint file"),
+        ("empty", "holds no feature extractor's trunk"),
+        ("fit", "another trunk than backbone='resnet18'"),
+    ],
+)
+def test_extractor_weights_that_cannot_be_used_say_why(tmp_path, weights, message):
+    if weights == "empty":
+        weights = str(tmp_path / "empty.ckpt")
+        torch.save({"state_dict": {"transformer.w": torch.zeros(1)}}, weights)
+    elif weights == "fit":
+        weights = save_fit_checkpoint(tmp_path / "fit.ckpt", fitted_extractor())
+    with pytest.raises(ValueError, match=re.escape(message)):
+        FeatureExtractor(9, backbone="resnet18", weights=weights)
+
+
+def test_held_pretrained_weights_get_no_gradient_and_keep_their_statistics(tmp_path):
+    path = save_fit_checkpoint(tmp_path / "fit.ckpt", fitted_extractor())
+    extractor = FeatureExtractor(12, backbone="mobilenet_v3_small", hidden_dim=16, weights=path)
+    extractor.train().hold_pretrained(True)
+    statistics = extractor.mlp[1].running_mean.clone()
+    extractor(torch.rand(4, 3, 32, 32)).pow(2).sum().backward()
+    assert all(p.grad is None for p in extractor.trunk.parameters())
+    assert extractor.mlp[0].weight.grad is None and not extractor.mlp[1].training
+    assert torch.equal(extractor.mlp[1].running_mean, statistics)
+    assert extractor.mlp[6].weight.grad.abs().sum() > 0  # the new last layer learns
+    extractor.hold_pretrained(False)
+    assert extractor.mlp[1].training and all(p.requires_grad for p in extractor.parameters())
+    extractor(torch.rand(4, 3, 32, 32)).pow(2).sum().backward()
+    assert next(extractor.trunk.parameters()).grad.abs().sum() > 0

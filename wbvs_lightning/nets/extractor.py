@@ -1,6 +1,7 @@
 """Feature extractor ``f``: a torchvision trunk (the paper's ResNet18, or a lighter one) and three
 MLP layers (the paper's "Implementation")."""
 
+from pathlib import Path
 from typing import Literal
 
 import torch
@@ -50,9 +51,13 @@ class FeatureExtractor(nn.Module):
         feature_dim: output size (128 in the paper).
         backbone: a torchvision classification model by name (``backbones()``: resnet18,
             mobilenet_v3_small, ...); its classifier is removed.
-        weights: ``None`` (random init, the offline default) or ``"imagenet"``, which loads
+        weights: ``None`` (random init, the offline default), ``"imagenet"``, which loads
             torchvision's ImageNet weights through its own download and cache
-            (``$TORCH_HOME``); that needs the network or a pre-filled cache.
+            (``$TORCH_HOME``; that needs the network or a pre-filled cache), or the path of a
+            checkpoint of this project's fits (``best.ckpt``): its extractor's trunk (the
+            same ``backbone``) and every MLP layer of the same shape, so that a trunk trained
+            self-supervised on the renders (e.g. the group model's) stands in for ImageNet's.
+            ``pretrained`` names the submodules so loaded.
         hidden_dim: width of the two hidden MLP layers.
         channels_last: run the trunk in the channels-last memory format (faster convolutions
             on CPU for the MobileNets; the weights and the results are the same).
@@ -76,7 +81,7 @@ class FeatureExtractor(nn.Module):
         self,
         feature_dim: int = 128,
         backbone: str = "resnet18",
-        weights: Literal["imagenet"] | None = None,
+        weights: str | None = None,
         hidden_dim: int = 512,
         channels_last: bool = False,
         compile: bool = False,
@@ -91,8 +96,12 @@ class FeatureExtractor(nn.Module):
         self.input_normalization = input_normalization
         if feature_dim < 1:
             raise ValueError(f"feature_dim={feature_dim!r} must be a positive integer")
-        if weights not in (None, "imagenet"):
-            raise ValueError(f"weights={weights!r} must be null or 'imagenet'")
+        if weights not in (None, "imagenet") and not Path(weights).is_file():
+            raise ValueError(
+                f"weights={weights!r} is neither null, 'imagenet' nor a checkpoint file: pass "
+                "the best.ckpt of a fit (e.g. the main job's "
+                "runs/<name>/version_N/checkpoints/best.ckpt)"
+            )
         if bn_momentum is not None and not 0 < bn_momentum <= 1:
             raise ValueError(f"bn_momentum={bn_momentum!r} must lie in (0, 1] (or be null)")
         trunk, trunk_dim = build_trunk(backbone, weights == "imagenet")
@@ -115,6 +124,44 @@ class FeatureExtractor(nn.Module):
         )
         self.register_buffer("mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1))
+        self.pretrained: list[str] = ["trunk"] if weights == "imagenet" else []
+        if weights not in (None, "imagenet"):
+            self.pretrained = self.load_fit_weights(Path(weights), backbone)
+
+    def load_fit_weights(self, checkpoint: Path, backbone: str) -> list[str]:
+        """Load a fit's extractor weights (``weights``); the names of the submodules loaded."""
+        state = torch.load(checkpoint, map_location="cpu", weights_only=True).get("state_dict", {})
+        prefixes = sorted({key[: key.index("trunk.")] for key in state if "trunk." in key}, key=len)
+        if not prefixes:
+            raise ValueError(f"weights={str(checkpoint)!r} holds no feature extractor's trunk")
+        saved = {k[len(prefixes[0]) :]: v for k, v in state.items() if k.startswith(prefixes[0])}
+        trunk = {k.removeprefix("trunk."): v for k, v in saved.items() if k.startswith("trunk.")}
+        try:
+            self.trunk.load_state_dict(trunk)
+        except RuntimeError as error:
+            raise ValueError(
+                f"weights={str(checkpoint)!r} holds another trunk than backbone={backbone!r}: "
+                "set the backbone that checkpoint was trained with"
+            ) from error
+        loaded = ["trunk"]
+        for index, layer in enumerate(self.mlp):
+            own = layer.state_dict()
+            layer_state = {key: saved.get(f"mlp.{index}.{key}") for key in own}
+            if own and all(
+                value is not None and value.shape == own[key].shape
+                for key, value in layer_state.items()
+            ):
+                layer.load_state_dict(layer_state)
+                loaded.append(f"mlp.{index}")
+        return loaded
+
+    def hold_pretrained(self, held: bool) -> None:
+        """Hold the ``pretrained`` submodules fixed (no gradients, BatchNorm statistics frozen)
+        or release them to train with the rest."""
+        for name in self.pretrained:
+            module = self.get_submodule(name)
+            module.requires_grad_(not held)
+            module.train(self.training and not held)
 
     def forward(self, images: Tensor) -> Tensor:
         if self.input_normalization == "per_image":

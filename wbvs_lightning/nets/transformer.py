@@ -25,13 +25,34 @@ class FeatureTransformer(nn.Module):
 
 class MLPTransformer(FeatureTransformer):
     """The paper's ``h``: a 2-layer MLP on ``[f, p]`` (ReLU after the first layer) whose output
-    is a residual added to ``f``. The last layer starts at zero, so ``h(f, p) = f`` at init."""
+    is a residual added to ``f``. The last layer starts at zero, so ``h(f, p) = f`` at init.
 
-    def __init__(self, feature_dim: int, hidden_dim: int = 256, pose_dim: int = 7) -> None:
+    ``embedding``: ``plain`` (the paper's: ``f`` is the extractor's output as it is) or
+    ``points``: that output read as K 3-D points with orthonormal columns, as
+    ``GroupTransformer`` embeds it (QR), so that an extractor started from a group model's fit
+    keeps the features it learnt there. Features can still collapse (the same frame for every
+    view): ``L_geo`` is what prevents it, as in the paper.
+    """
+
+    def __init__(
+        self,
+        feature_dim: int,
+        hidden_dim: int = 256,
+        pose_dim: int = 7,
+        embedding: Literal["plain", "points"] = "plain",
+    ) -> None:
         super().__init__()
         if feature_dim < 1:
             raise ValueError(f"feature_dim={feature_dim!r} must be a positive integer")
+        if embedding not in ("plain", "points"):
+            raise ValueError(f"embedding={embedding!r} must be 'plain' or 'points'")
+        if embedding == "points" and feature_dim % 3:
+            raise ValueError(
+                f"embedding='points' reads f as K 3-D points: feature_dim={feature_dim} must be "
+                "a multiple of 3 (126: the main job's 42 points)"
+            )
         self.feature_dim = feature_dim
+        self.points = GroupTransformer(feature_dim) if embedding == "points" else None
         self.net = nn.Sequential(
             nn.Linear(feature_dim + pose_dim, hidden_dim),
             nn.ReLU(inplace=True),
@@ -39,6 +60,9 @@ class MLPTransformer(FeatureTransformer):
         )
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
+
+    def embed(self, raw: Tensor) -> Tensor:
+        return raw if self.points is None else self.points.embed(raw)
 
     def forward(self, features: Tensor, pose: Tensor) -> Tensor:
         return features + self.net(torch.cat([features, pose], dim=-1))
