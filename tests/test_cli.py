@@ -138,7 +138,8 @@ def test_the_paper_networks_fit_starts_from_a_fit_and_holds_its_weights(tmp_path
     that file is gone; without it the fit is refused, saying what to set."""
     pretext = tmp_path / "pretext.ckpt"
     shutil.copy(checkpoint, pretext)
-    mlp = ["-c", str(ROOT / "sweeps" / "mlp.yaml"), "--model.init_args.hold_pretrained_steps=3"]
+    mlp = ["-c", str(ROOT / "sweeps" / "mlp.yaml"), "--trainer.max_steps=3"]
+    mlp += ["--model.init_args.hold_pretrained_steps=3"]
     run = fit(tmp_path, *mlp, f"--model.init_args.extractor.init_args.weights={pretext}")
     saved = torch.load(pretext, weights_only=True)["state_dict"]
     pretext.unlink()
