@@ -14,11 +14,13 @@ model:
 data:
   pair:
     centering: false
-# As a sweep (python -m wbvs_lightning sweep sweeps/no_centering.yaml): with and without
-# centering.
+# As a sweep (python -m wbvs_lightning sweep sweeps/no_centering.yaml): the uncentred arm of
+# Table II, 3 seeds at the main job's budget. The centred arm is the main job itself
+# (sweeps/transformer.yaml's GroupTransformer points), whose centred pairs have no translation
+# for a free centroid to learn.
 sweep:
   configs: [sweeps/centering.yaml]
   grid:
-    data.pair.centering: [true, false]
+    data.pair.centering: [false]
     model.init_args.transformer.init_args.free_centroid: [true]
     seed_everything: [0, 1, 2]

@@ -27,10 +27,15 @@ def test_results_notebook_regenerates_the_tables(tmp_path, monkeypatch):
     notebook = nbformat.read(NOTEBOOK, as_version=4)
     NotebookClient(notebook, timeout=300, kernel_name="python3").execute()
     tables = results / "tables"
-    table_one = (tables / "table1.md").read_text()
-    assert "IBVS PCS_0.03" in table_one and "003_cracker_box" in table_one
-    assert "overall" in table_one
-    assert "reduction (%)" in (tables / "table2.md").read_text()
+    for metric in ("pcs", "add", "strict"):
+        table_one = (tables / f"table1_{metric}.md").read_text()
+        assert "003_cracker_box" in table_one and "| mean " in table_one
+        assert "Ours+VS" in table_one and "±" in table_one  # the seeds' spread
+    assert "Ours+VS (paper)" in (tables / "table1_add.md").read_text()
+    for name in ("table2", "table2_fresh", "table2_vs", "table2_vs_fresh"):
+        table_two = (tables / f"{name}.md").read_text()
+        assert "reduction (%)" in table_two and "paper reduction (%)" in table_two
+    assert "group h (main job)" in (tables / "ablation_arms.md").read_text()
     for sweep in (FIXTURE / "ablations").glob("*.csv"):
         assert (tables / f"ablation_{sweep.stem}.md").is_file()
     assert (tables / "pcs.png").stat().st_size > 1000

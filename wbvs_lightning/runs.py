@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 import yaml
 
+from .files import RunError, read_checkpoint
 from .models import (
     AbsolutePoseModule,
     EquivariantModule,
@@ -21,10 +22,6 @@ from .recipe import InputRecipe, PairConfig, RenderConfig, object_id_of
 # init arguments of the LightningModules that are nets (saved as class_path/init_args)
 NET_ARGUMENTS = ("extractor", "transformer", "regressor", "net")
 MODULES = {module.__name__: module for module in (EquivariantModule, RPRModule, AbsolutePoseModule)}
-
-
-class RunError(ValueError):
-    """A checkpoint that cannot be loaded as a run of this project."""
 
 
 @dataclass
@@ -73,31 +70,6 @@ def _legacy_nets(checkpoint: Path) -> dict[str, dict]:
             "this version, or keep the checkpoint inside its run folder"
         )
     return net_configs(yaml.safe_load(config.read_text()).get("model", {}))
-
-
-def read_checkpoint(checkpoint: Path) -> dict:
-    """A checkpoint file's content (``weights_only``: a crafted file runs no code); ``RunError``
-    saying why a path is not one (missing, a directory, empty, unreadable)."""
-    if checkpoint.is_dir():
-        raise RunError(
-            f"checkpoint {checkpoint} is a directory: pass a .ckpt file in it "
-            "(e.g. checkpoints/last.ckpt)"
-        )
-    if not checkpoint.is_file():
-        raise RunError(f"checkpoint {checkpoint} not found (pass a .ckpt file written by fit)")
-    if checkpoint.stat().st_size == 0:
-        raise RunError(
-            f"checkpoint {checkpoint} is empty (0 bytes; a run stopped while saving it?): "
-            "pass another checkpoint"
-        )
-    try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises many kinds for a truncated or foreign file
-        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        raise RunError(f"{checkpoint} is not a readable checkpoint ({reason})") from None
-    if not isinstance(state, dict):
-        raise RunError(f"{checkpoint} is not a checkpoint of a wbvs_lightning fit run")
-    return state
 
 
 def load_run(checkpoint: str | Path) -> TrainedRun:

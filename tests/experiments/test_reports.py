@@ -53,3 +53,20 @@ def test_results_dir_names_a_wrong_wbvs_results(tmp_path, monkeypatch):
         results_dir()
     monkeypatch.setenv("WBVS_RESULTS", str(tmp_path))
     assert results_dir() == tmp_path
+
+
+def test_an_arm_pools_the_finished_seeds_of_its_points(tmp_path):
+    from wbvs_lightning.experiments.reports import arm_summary
+
+    index = tmp_path / "lambda.csv"
+    header = "point,status,lambda_geo,seed_everything,rot_err_median,best_rot_err_median,step"
+    rows = ["a,finished,1.0,0,24.0,23.0,2500", "b,finished,1.0,1,26.0,25.0,2500"]
+    rows += ["c,failed,1.0,2,,,", "d,finished,0.0,0,19.0,19.0,2500"]
+    index.write_text("\n".join([header, *rows]) + "\n")
+    arm = arm_summary(index, {"lambda_geo": 1.0})
+    assert (arm["seeds"], arm["steps"], arm["rot_err_median mean"]) == (2, 2500, 25.0)
+    assert arm["rot_err_median std"] == pytest.approx(1.4)
+    assert arm["best_rot_err_median mean"] == 24.0 and math.isnan(arm["feature_std mean"])
+    assert arm_summary(index)["seeds"] == 3
+    with pytest.raises(KeyError, match="no column 'lambda'"):
+        arm_summary(index, {"lambda": 1.0})

@@ -1,6 +1,7 @@
 import copy
 import math
 import re
+from pathlib import Path
 
 import pytest
 import torch
@@ -270,6 +271,7 @@ def test_extractor_starts_from_a_fits_checkpoint(tmp_path):
         ("nowhere.ckpt", "neither null, 'imagenet' nor a checkpoint file"),
         ("empty", "holds no feature extractor's trunk"),
         ("fit", "another trunk than backbone='resnet18'"),
+        ("truncated", "is not a readable checkpoint"),
     ],
 )
 def test_extractor_weights_that_cannot_be_used_say_why(tmp_path, weights, message):
@@ -278,6 +280,10 @@ def test_extractor_weights_that_cannot_be_used_say_why(tmp_path, weights, messag
         torch.save({"state_dict": {"transformer.w": torch.zeros(1)}}, weights)
     elif weights == "fit":
         weights = save_fit_checkpoint(tmp_path / "fit.ckpt", fitted_extractor())
+    elif weights == "truncated":  # a copy that stopped halfway
+        whole = Path(save_fit_checkpoint(tmp_path / "fit.ckpt", fitted_extractor())).read_bytes()
+        weights = str(tmp_path / "truncated.ckpt")
+        Path(weights).write_bytes(whole[: len(whole) // 2])
     with pytest.raises(ValueError, match=re.escape(message)):
         FeatureExtractor(9, backbone="resnet18", weights=weights)
 

@@ -100,18 +100,18 @@ def test_a_small_final_move_ends_converged_on_the_next_look_only_where_the_image
 @pytest.mark.parametrize(
     ("turn_deg", "agree_turn_deg", "own_share", "end"),
     [
-        (None, 90.0, 0.6, "converged"),
-        (20.0, 90.0, 0.6, "converged"),
-        (170.0, 90.0, 0.6, "uncertain"),
+        (None, 90.0, 0.7, "converged"),
+        (20.0, 90.0, 0.7, "converged"),
+        (170.0, 90.0, 0.7, "uncertain"),
         (170.0, 90.0, 1.0, "converged"),
-        (170.0, 180.0, 0.6, "converged"),
+        (170.0, 180.0, 0.7, "converged"),
     ],
 )
 def test_the_learned_stage_vetoes_an_end_where_it_sees_a_large_turn_left(
     turn_deg, agree_turn_deg, own_share, end
 ):
     """A look that agrees with the target, but not near-perfectly (``own_share`` of the
-    target's texture: NCC 0.83, between ``agree_ncc`` and ``sure_ncc``), ends ``uncertain``
+    target's texture: NCC 0.92, between ``agree_ncc`` and ``sure_ncc``), ends ``uncertain``
     where the learned stage estimates the target half a turn away (a can printed alike on both
     sides); no learned stage, or one that cannot act (``None``), leaves the image check alone,
     and the target's own image (NCC 1) overrules the learned stage."""
@@ -123,7 +123,7 @@ def test_the_learned_stage_vetoes_an_end_where_it_sees_a_large_turn_left(
     answer = servo.step(rgb, depth, mask=mask)
     assert answer.status == end
     # what decided it comes with the end
-    assert answer.agreement == pytest.approx(0.83 if own_share < 1 else 1, abs=0.03)
+    assert answer.agreement == pytest.approx(0.92 if own_share < 1 else 1, abs=0.03)
     asked = turn_deg is not None and agree_turn_deg < 180
     assert answer.learned_turn_deg == turn_deg if asked else math.isnan(answer.learned_turn_deg)
 

@@ -97,6 +97,38 @@ def test_appearance_agreement_known_values():
     assert appearance_agreement(half, mask[::2, ::2], rgb, mask) > 0.5
 
 
+def test_appearance_agreement_tells_a_twin_side_by_its_print_and_not_by_the_light():
+    """A twin side (the same large pattern, another fine print: a can's far side) agrees less
+    than the servo's ``agree_ncc``; the same side under a changed light with a shading ramp
+    agrees more than its ``sure_ncc``, whatever the image size."""
+    import cv2
+
+    from wbvs_lightning.servo.api import ServoConfig
+
+    rng = np.random.default_rng(0)
+    size = 192
+    large = cv2.GaussianBlur(rng.normal(0, 1, (size, size)), (0, 0), 12)
+    large *= 70 / large.std()
+    mask = np.zeros((size, size), bool)
+    mask[24:168, 40:152] = True
+
+    def side(seed: int) -> np.ndarray:
+        strokes = np.random.default_rng(seed).normal(0, 1, (size, size))
+        strokes = cv2.GaussianBlur(strokes, (0, 0), 2)
+        grey = 120 + large + 10 * strokes / strokes.std()  # grey-level NCC of two sides: 0.96
+        return np.repeat(np.clip(grey, 0, 255)[..., None], 3, axis=2).astype(np.uint8)
+
+    target, twin = side(1), side(2)
+    ramp = np.linspace(0.8, 1.1, size)[None, :, None]
+    relit = np.clip(0.9 * target.astype(np.float64) * ramp + 10, 0, 255).astype(np.uint8)
+    config = ServoConfig()
+    for scale in (1, 2):  # a look at half the target's size is compared at the object's size
+        look, twin_look = relit[::scale, ::scale], twin[::scale, ::scale]
+        look_mask = mask[::scale, ::scale]
+        assert appearance_agreement(look, look_mask, target, mask) > config.sure_ncc
+        assert appearance_agreement(twin_look, look_mask, target, mask) < config.agree_ncc
+
+
 class OtherSideWorld(PoseOnlyWorld):
     """The object textured; every current image shows it with another texture, as the far
     side of an object that looks alike from two sides would."""

@@ -8,6 +8,8 @@ import torch
 import torchvision
 from torch import Tensor, nn
 
+from ..files import read_checkpoint
+
 # the classifier attributes of torchvision's classification models, replaced by the identity
 CLASSIFIERS = ("fc", "classifier", "heads")
 
@@ -130,7 +132,7 @@ class FeatureExtractor(nn.Module):
 
     def load_fit_weights(self, checkpoint: Path, backbone: str) -> list[str]:
         """Load a fit's extractor weights (``weights``); the names of the submodules loaded."""
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True).get("state_dict", {})
+        state = read_checkpoint(checkpoint).get("state_dict", {})
         prefixes = sorted({key[: key.index("trunk.")] for key in state if "trunk." in key}, key=len)
         if not prefixes:
             raise ValueError(f"weights={str(checkpoint)!r} holds no feature extractor's trunk")

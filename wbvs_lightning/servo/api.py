@@ -65,7 +65,7 @@ class ServoConfig:
     stop_rotation_deg: float = 0.3
     hold_steps: int = 5
     returns: int = 2
-    agree_ncc: float = 0.75
+    agree_ncc: float = 0.87
     sure_ncc: float = 0.95
     agree_turn_deg: float = 120.0
     max_translation_m: float = 1.0

@@ -88,20 +88,25 @@ def pcs(add: np.ndarray, eps: float | np.ndarray) -> np.ndarray | float:
 
 MIN_SHARED_PX = 64  # fewer object pixels in both images than this: too few to tell
 FLAT_GREY = 0.5  # grey levels: a spread below this is a surface without texture
+AGREEMENT_SIDE_PX = 128  # the box of the shared object pixels is compared at this longer side
+PRINT_BAND_PX = (1.0, 3.0)  # the difference of Gaussians (sigmas at that size) kept of each image
+EDGE_PX = 2  # object pixels this near the silhouette are left out (the band-pass sees past it)
 
 
 def appearance_agreement(
     rgb_a: np.ndarray, mask_a: np.ndarray, rgb_b: np.ndarray, mask_b: np.ndarray
 ) -> float:
-    """Normalised cross-correlation of two uint8 RGB images' grey levels ``(H, W, 3)`` over the
-    object pixels both bool masks ``(H, W)`` hold: 1 where the object looks the same up to a
-    gain and an offset (a changed light), near 0 where another side of it is seen; ``-inf``
-    where they share fewer than ``MIN_SHARED_PX`` pixels; 1 where both are flat there (no
-    texture to tell them apart), 0 where one alone is. Image ``b`` is resized to ``a``'s
-    size where they differ."""
-    if rgb_b.shape != rgb_a.shape:
-        import cv2
+    """Normalised cross-correlation of two uint8 RGB images ``(H, W, 3)`` over the object
+    pixels both bool masks ``(H, W)`` hold, of their grey levels band-passed at a fixed size of
+    the object (``AGREEMENT_SIDE_PX``, ``PRINT_BAND_PX``): the print's strokes count, the
+    shading of a changed light little. 1 where the object looks the same up to a gain and an
+    offset, near 0 where another side of it is seen (a can's twin side, printed alike in the
+    large, differs in its strokes); ``-inf`` where they share fewer than ``MIN_SHARED_PX``
+    pixels; 1 where both are flat there (no texture to tell them apart), 0 where one alone is.
+    Image ``b`` is resized to ``a``'s size where they differ."""
+    import cv2
 
+    if rgb_b.shape != rgb_a.shape:
         size = (rgb_a.shape[1], rgb_a.shape[0])
         rgb_b = cv2.resize(rgb_b, size, interpolation=cv2.INTER_AREA)
         mask_b = cv2.resize(mask_b.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
@@ -109,10 +114,26 @@ def appearance_agreement(
     if shared.sum() < MIN_SHARED_PX:
         return -np.inf
     weights = np.array([0.299, 0.587, 0.114])
-    a = rgb_a[shared].astype(np.float64) @ weights
-    b = rgb_b[shared].astype(np.float64) @ weights
-    a, b = a - a.mean(), b - b.mean()
-    spread_a, spread_b = np.sqrt((a * a).mean()), np.sqrt((b * b).mean())
+    grey_a, grey_b = rgb_a.astype(np.float64) @ weights, rgb_b.astype(np.float64) @ weights
+    spread_a, spread_b = grey_a[shared].std(), grey_b[shared].std()
     if min(spread_a, spread_b) < FLAT_GREY:  # no texture to compare: alike if both are flat
         return 1.0 if max(spread_a, spread_b) < FLAT_GREY else 0.0
-    return float((a * b).mean() / (spread_a * spread_b))
+    rows, cols = np.nonzero(shared)
+    box = np.s_[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1]
+    height, width = shared[box].shape
+    scale = AGREEMENT_SIDE_PX / max(height, width)
+    size = (max(round(width * scale), 1), max(round(height * scale), 1))
+    kernel = np.ones((2 * EDGE_PX + 1,) * 2, np.uint8)
+    inner = cv2.resize(shared[box].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+    inner = cv2.erode(inner, kernel) > 0
+    if inner.sum() < MIN_SHARED_PX:  # a sliver: too thin to keep anything off its edge
+        return -np.inf
+    band = []
+    for grey in (grey_a, grey_b):
+        small = cv2.resize(grey[box], size, interpolation=cv2.INTER_AREA)
+        fine, coarse = (cv2.GaussianBlur(small, (0, 0), sigma) for sigma in PRINT_BAND_PX)
+        detail = (fine - coarse)[inner]
+        band.append(detail - detail.mean())
+    a, b = band
+    spread = np.sqrt((a * a).mean() * (b * b).mean())
+    return float((a * b).mean() / spread) if spread > 0 else 0.0

@@ -2,8 +2,8 @@
 
 * ``training``: finished fits (``report-training`` -> ``results/training``);
 * ``servo``: a servo run's files (``episodes.csv``, ``summary.json``, ``table.md``, ``pcs.png``,
-  strips), the comparison of runs (``report-servo``) and the notebook's Table I / II and PCS
-  curves;
+  strips), the comparison of runs (``report-servo``) and the notebook's PCS curves;
+* ``paper``: Tables I and II as the paper lays them out, with its figures beside ours;
 * ``sweeps``: sweep indexes for ``results/ablations`` (``report-sweep``) and their tables;
 * ``tables``: the one markdown table writer.
 
@@ -13,8 +13,9 @@
 import os
 from pathlib import Path
 
-from .servo import TOLERANCES, centering_table, pcs_curves, servo_table
-from .sweeps import copy_sweep_index, sweep_table
+from .paper import centering_table, method_table
+from .servo import TOLERANCES, pcs_curves
+from .sweeps import arm_summary, copy_sweep_index, sweep_table
 from .tables import markdown_table
 from .training import training_summary, write_summary
 
@@ -33,12 +34,13 @@ def results_dir() -> Path:
 
 __all__ = [
     "TOLERANCES",
+    "arm_summary",
     "centering_table",
     "copy_sweep_index",
     "markdown_table",
+    "method_table",
     "pcs_curves",
     "results_dir",
-    "servo_table",
     "sweep_table",
     "training_summary",
     "write_summary",

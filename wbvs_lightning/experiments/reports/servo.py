@@ -1,7 +1,7 @@
 """Servo results: a benchmark run's files (per-episode CSV, summary JSON, markdown tables per
 object and initial rotation band, PCS-vs-tolerance plot, labelled trajectory strips), the
-comparison of runs (``report-servo``), and the notebook's Table I / II and PCS curves read from
-``results/servo/<run>/episodes.csv``."""
+comparison of runs (``report-servo``), and the notebook's PCS curves read from
+``results/servo/<run>/episodes.csv`` (its Tables I and II: ``paper``)."""
 
 import csv
 import json
@@ -355,43 +355,12 @@ def servo_episodes(results: Path, run: str) -> list[dict]:
     return rows
 
 
-def servo_table(results: Path, runs: dict[str, str]) -> pd.DataFrame:
-    """Table I: per object (and overall) PCS_0.01, PCS_0.03, strict success and mean ADD (cm)
-    of each labelled servo run (``{"IBVS": "ibvs_ycb6", ...}``), from
-    ``summarise``."""
-    columns = {}
-    for label, run in runs.items():
-        summary = summarise(servo_episodes(results, run))
-        blocks = {**summary["per_object"], "overall": summary["overall"]}
-        for name, key, scale in (
-            ("PCS_0.01", "pcs_0.01", 1),
-            ("PCS_0.03", "pcs_0.03", 1),
-            ("strict", "strict_success", 1),
-            ("ADD (cm)", "add_mean", 100),
-        ):
-            columns[f"{label} {name}"] = {o: round(b[key] * scale, 2) for o, b in blocks.items()}
-    table = pd.DataFrame(columns)
-    table.index.name = "object"
-    return table
-
-
-def centering_table(results: Path, centred: str, uncentred: str) -> pd.DataFrame:
-    """Table II: mean ADD (cm) per object without and with object centering, and the
-    reduction (share of the uncentred ADD removed by centering, %)."""
-    table = pd.DataFrame(
-        {
-            "ADD w/o centering (cm)": servo_table(results, {"w/o": uncentred})["w/o ADD (cm)"],
-            "ADD with centering (cm)": servo_table(results, {"with": centred})["with ADD (cm)"],
-        }
-    )
-    without, with_ = table.iloc[:, 0], table.iloc[:, 1]
-    table["reduction (%)"] = ((without - with_) / without * 100).round(1)
-    return table
-
-
-def pcs_curves(results: Path, runs: dict[str, str]) -> dict[str, np.ndarray]:
-    """PCS at each ADD tolerance of ``TOLERANCES`` (0-10 cm), per labelled run."""
-    return {
-        label: pcs(np.array([row["add"] for row in servo_episodes(results, run)]), TOLERANCES)
-        for label, run in runs.items()
-    }
+def pcs_curves(results: Path, runs: dict[str, str | list[str]]) -> dict[str, np.ndarray]:
+    """PCS at each ADD tolerance of ``TOLERANCES`` (0-10 cm), per labelled run (the episodes of
+    a label's several runs pooled)."""
+    curves = {}
+    for label, label_runs in runs.items():
+        names = [label_runs] if isinstance(label_runs, str) else label_runs
+        adds = [row["add"] for run in names for row in servo_episodes(results, run)]
+        curves[label] = pcs(np.array(adds), TOLERANCES)
+    return curves

@@ -1,6 +1,7 @@
 """Sweep results for ``results/ablations``: a sweep's index copied without machine-local paths,
 and its seed-mean table."""
 
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -47,3 +48,27 @@ def sweep_table(index_csv: Path) -> pd.DataFrame:
     if "rot_err_median" in index:
         table["rot_err_median std"] = finished["rot_err_median"].std()
     return table.round({c: 1 for c in table.columns if c.startswith(("rot_err", "identity"))})
+
+
+def arm_summary(index_csv: Path, where: dict | None = None) -> dict:
+    """One arm of a comparison across sweeps: the finished points of ``index_csv`` whose grid
+    values match ``where`` (``{"lambda_geo": 1.0}``; all points if empty), seeds pooled: their
+    number, steps, the mean and std of the final val median rotation error, the mean best
+    median and the mean feature spread."""
+    index = pd.read_csv(index_csv)
+    chosen = index[index["status"] == "finished"]
+    for key, value in (where or {}).items():
+        if key not in index:
+            raise KeyError(f"{index_csv} has no column {key!r}: its grid is {list(index.columns)}")
+        chosen = chosen[chosen[key] == value]
+    final = chosen["rot_err_median"]
+    return {
+        "seeds": len(chosen),
+        "steps": int(chosen["step"].max()) if len(chosen) else 0,
+        "rot_err_median mean": float(round(final.mean(), 1)),
+        "rot_err_median std": float(round(final.std(), 1)),
+        "best_rot_err_median mean": float(round(chosen["best_rot_err_median"].mean(), 1)),
+        "feature_std mean": float(chosen["feature_std"].mean())
+        if "feature_std" in chosen
+        else math.nan,
+    }
