@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .servo import servo_episodes, summarise
+from .servo import run_names, servo_episodes, summarise
 
 # Table I of the paper: (PCS_0.03, ADD in metres) per method and object; "-" there is absent here
 PAPER_TABLE_ONE = {
@@ -68,9 +68,8 @@ MEAN = "mean"
 def per_object(results: Path, runs: str | list[str], key: str, scale: float = 1.0) -> pd.DataFrame:
     """``key`` of ``summarise`` per object (rows, and their mean) and run (columns), times
     ``scale``. The mean row is the mean over objects, as the paper's."""
-    runs = [runs] if isinstance(runs, str) else runs
     columns = {}
-    for run in runs:
+    for run in run_names(runs):
         summary = summarise(servo_episodes(results, run))["per_object"]
         columns[run] = {obj: block[key] * scale for obj, block in summary.items()}
     frame = pd.DataFrame(columns)

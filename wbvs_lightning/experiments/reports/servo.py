@@ -355,12 +355,16 @@ def servo_episodes(results: Path, run: str) -> list[dict]:
     return rows
 
 
+def run_names(runs: str | list[str]) -> list[str]:
+    """A label's servo runs: one folder name, or several (one per training seed)."""
+    return [runs] if isinstance(runs, str) else list(runs)
+
+
 def pcs_curves(results: Path, runs: dict[str, str | list[str]]) -> dict[str, np.ndarray]:
     """PCS at each ADD tolerance of ``TOLERANCES`` (0-10 cm), per labelled run (the episodes of
     a label's several runs pooled)."""
     curves = {}
     for label, label_runs in runs.items():
-        names = [label_runs] if isinstance(label_runs, str) else label_runs
-        adds = [row["add"] for run in names for row in servo_episodes(results, run)]
+        adds = [row["add"] for run in run_names(label_runs) for row in servo_episodes(results, run)]
         curves[label] = pcs(np.array(adds), TOLERANCES)
     return curves
