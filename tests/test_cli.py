@@ -153,6 +153,38 @@ def test_the_paper_networks_fit_starts_from_a_fit_and_holds_its_weights(tmp_path
         fit(tmp_path / "without", *mlp)
 
 
+@pytest.mark.parametrize("baseline", ["rpr.yaml", "abs_pose.yaml"])
+def test_a_baseline_trains_its_head_on_a_held_trunk(tmp_path, checkpoint, baseline):
+    """``sweeps/held_trunk.yaml``: Table I's supervised baselines start from the main job's
+    extractor and keep it (weights and statistics) as saved while held: the optimiser moves
+    the regressor alone. Without those weights the fit is refused."""
+    configs = [
+        "-c",
+        str(ROOT / "sweeps" / baseline),
+        "-c",
+        str(ROOT / "sweeps" / "held_trunk.yaml"),
+    ]
+    run = fit(
+        tmp_path,
+        *configs,
+        "--trainer.max_steps=3",
+        "--model.init_args.hold_pretrained_steps=3",
+        f"--model.init_args.extractor.init_args.weights={checkpoint}",
+    )
+    checkpoint_saved = torch.load(checkpoint, weights_only=True)["state_dict"]
+    last = run / "checkpoints" / "last.ckpt"
+    model = load_run(last).model
+    trunk = {k: v for k, v in model.state_dict().items() if k.startswith("extractor.trunk.")}
+    assert len(trunk) > 100
+    assert all(torch.equal(value, checkpoint_saved[key]) for key, value in trunk.items())
+    moments = torch.load(last, weights_only=True)["optimizer_states"][0]["state"]
+    names = [name for name, _ in model.named_parameters()]
+    updated = {names[i] for i, state in moments.items() if state["exp_avg"].abs().sum() > 0}
+    assert updated == {name for name in names if name.startswith("regressor.")}
+    with pytest.raises(ValueError, match="extractor.init_args.weights"):
+        fit(tmp_path / "without", *configs, "--trainer.max_steps=3")
+
+
 def test_fit_learns_on_a_fixed_batch():
     """A few steps on one repeated batch lower the equivariance loss (shapes, grads, optimiser)."""
     torch.manual_seed(0)

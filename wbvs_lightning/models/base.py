@@ -50,6 +50,11 @@ class RelativePoseModule(L.LightningModule):
             ``data.render`` and ``data.pair`` by the CLI; checked against the data and against
             a loaded checkpoint's).
         max_loss: a training loss above this (or NaN) stops the run.
+        hold_pretrained_steps: for this many first steps the extractor's pretrained weights
+            (``extractor.pretrained``: from a fit's checkpoint or ImageNet) are held fixed while
+            the head (``h``, a regressor) and any new layer learn; then everything trains. A
+            fresh head starts near the identity, so training through it at once would first
+            teach the trunk to forget.
     """
 
     def __init__(
@@ -60,8 +65,11 @@ class RelativePoseModule(L.LightningModule):
         cosine_fraction: float = 1.0,
         recipe: InputRecipe = DEFAULT_RECIPE,
         max_loss: float = 1e4,
+        hold_pretrained_steps: int = 0,
     ) -> None:
         super().__init__()
+        if hold_pretrained_steps < 0:
+            raise ValueError(f"model.hold_pretrained_steps={hold_pretrained_steps!r} must be >= 0")
         if lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"model.lr_schedule={lr_schedule!r} must be 'constant' or 'cosine'")
         if not 0 < cosine_fraction <= 1:
@@ -76,6 +84,7 @@ class RelativePoseModule(L.LightningModule):
         self.warmup_steps = warmup_steps
         self.recipe = InputRecipe(**recipe) if isinstance(recipe, dict) else recipe
         self.max_loss = max_loss
+        self.hold_pretrained_steps = hold_pretrained_steps
         self._errors: dict[str, list[Tensor]] = {}
 
     # -- checks ------------------------------------------------------------------------------
@@ -98,6 +107,20 @@ class RelativePoseModule(L.LightningModule):
         saved = checkpoint_recipe(checkpoint)
         if saved is not None:
             saved.check(self.recipe, "this run's data")
+
+    def on_fit_start(self) -> None:
+        # checked here, not when built, so that a sweep's points build without a checkpoint
+        if self.hold_pretrained_steps and not self.extractor.pretrained:
+            raise ValueError(
+                f"model.hold_pretrained_steps={self.hold_pretrained_steps} holds the "
+                "extractor's pretrained weights, but it has none: set "
+                "model.init_args.extractor.init_args.weights (a fit's best.ckpt, e.g. the main "
+                "job's), or hold_pretrained_steps=0"
+            )
+
+    def on_train_batch_start(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        if self.extractor.pretrained:
+            self.extractor.hold_pretrained(self.global_step < self.hold_pretrained_steps)
 
     def check_loss(self, loss: Tensor) -> None:
         if not torch.isfinite(loss) or loss.item() > self.max_loss:

@@ -92,10 +92,6 @@ class EquivariantModule(RelativePoseModule):
             see what the pair's ``p`` says (e.g. a can's turn about its axis). It is trained
             on the same ``p`` as ``L_equi``, never used at inference, and kept out of
             ``train/paper_loss`` (``L_equi + lambda L_geo``).
-        hold_pretrained_steps: for this many first steps the extractor's pretrained weights
-            (``extractor.pretrained``: from a fit's checkpoint or ImageNet) are held fixed while
-            ``h`` and any new layer learn; then everything trains. A fresh ``h`` starts as the
-            identity, so training through it at once would first teach the trunk to forget.
         **kwargs: optimiser, schedule and shared settings of ``RelativePoseModule``.
     """
 
@@ -109,7 +105,6 @@ class EquivariantModule(RelativePoseModule):
         inference: InferenceConfig = InferenceConfig(),
         batch_pairs: bool = False,
         aux_rotation_weight: float = 0.0,
-        hold_pretrained_steps: int = 0,
         **kwargs,
     ) -> None:
         super().__init__(**kwargs)
@@ -121,8 +116,6 @@ class EquivariantModule(RelativePoseModule):
             raise ValueError(
                 f"model.geo_scale={geo_scale!r} must be > 0 (the paper's c is non-zero)"
             )
-        if hold_pretrained_steps < 0:
-            raise ValueError(f"model.hold_pretrained_steps={hold_pretrained_steps!r} must be >= 0")
         self.save_hyperparameters(ignore=["extractor", "transformer", "optimizer"])
         self.save_recipe()
         self.extractor = extractor
@@ -143,20 +136,9 @@ class EquivariantModule(RelativePoseModule):
         self.inference = inference
         self.batch_pairs = batch_pairs
         self.aux_rotation_weight = aux_rotation_weight
-        self.hold_pretrained_steps = hold_pretrained_steps
         self.aux_regressor = (
             RelativePoseRegressor(extractor.feature_dim) if aux_rotation_weight > 0 else None
         )
-
-    def on_fit_start(self) -> None:
-        # checked here, not when built, so that a sweep's points build without a checkpoint
-        if self.hold_pretrained_steps and not self.extractor.pretrained:
-            raise ValueError(
-                f"model.hold_pretrained_steps={self.hold_pretrained_steps} holds the "
-                "extractor's pretrained weights, but it has none: set "
-                "model.init_args.extractor.init_args.weights (a fit's best.ckpt, e.g. the main "
-                "job's), or hold_pretrained_steps=0"
-            )
 
     def features(self, images: Tensor) -> Tensor:
         return self.transformer.embed(self.extractor(images))
@@ -172,8 +154,6 @@ class EquivariantModule(RelativePoseModule):
         return features[pairs["src"]], features[pairs["tar"]], pairs["pose"], objects
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        if self.extractor.pretrained:
-            self.extractor.hold_pretrained(self.global_step < self.hold_pretrained_steps)
         f_src, f_tar, pose, objects = self.training_pairs(batch)
         transformed = self.transformer(f_src, pose)
         equi = equivariance_loss(f_tar, transformed)
