@@ -470,6 +470,32 @@ def test_ctrl_c_is_one_line_and_exit_130_also_after_lightnings_own_shutdown(monk
         assert len(lines) == 1 and lines[0].startswith("interrupted: ") and words in lines[0]
 
 
+def test_ctrl_c_as_a_native_library_loads_is_an_interrupt_not_an_import_error(monkeypatch, capsys):
+    """A native module whose init is hit by Ctrl-C fails with ``ImportError("initialization
+    failed")`` raised from the ``KeyboardInterrupt``: one ``interrupted:`` line and 130; any
+    other import error propagates."""
+    from wbvs_lightning import cli
+
+    def interrupted_load(name, argv):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as interrupt:
+            raise ImportError("initialization failed") from interrupt
+
+    monkeypatch.setattr(cli, "run_tool", interrupted_load)
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["servo", "--controller", "oracle"])
+    assert exit_info.value.code == 130
+    assert capsys.readouterr().err.strip().startswith("interrupted: ")
+
+    def missing_library(name, argv):
+        raise ImportError("No module named 'nothing'")
+
+    monkeypatch.setattr(cli, "run_tool", missing_library)
+    with pytest.raises(ImportError, match="nothing"):
+        cli.main(["servo", "--controller", "oracle"])
+
+
 def test_a_fit_is_the_segmenters_where_its_last_model_class_path_says_so(tmp_path):
     from wbvs_lightning.experiments.lightning import trains_segmenter
 

@@ -4,7 +4,11 @@ import sys
 
 try:
     from .cli import main
-except KeyboardInterrupt:  # Ctrl-C while the libraries load: nothing has started
+except (KeyboardInterrupt, ImportError) as error:  # Ctrl-C while the libraries load
+    if isinstance(error, ImportError) and not isinstance(
+        error.__cause__ or error.__context__, KeyboardInterrupt
+    ):
+        raise
     print("interrupted: nothing was started; rerun the same command", file=sys.stderr)
     sys.stderr.flush()
     os._exit(130)  # half-imported native libraries are not torn down
