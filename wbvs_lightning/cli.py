@@ -197,11 +197,9 @@ def main(argv: list[str] | None = None) -> None:
         run_command(argv, from_command_line)
     except KeyboardInterrupt:
         exit_interrupted(argv[0] if argv else "", from_command_line)
-    except ImportError as error:
-        if not interrupted_import(error):
-            raise
-        exit_interrupted(argv[0] if argv else "", from_command_line)
     except Exception as error:
+        if interrupted_import(error):
+            exit_interrupted(argv[0] if argv else "", from_command_line)
         message = None if debug else user_error_message(error)
         if message is None:
             raise
@@ -209,10 +207,11 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
 
 
-def interrupted_import(error: ImportError) -> bool:
+def interrupted_import(error: BaseException) -> bool:
     """Whether Ctrl-C hit a native library as it loaded: its module init fails with an
     ``ImportError`` ("initialization failed") raised from the ``KeyboardInterrupt``."""
-    return isinstance(error.__cause__ or error.__context__, KeyboardInterrupt)
+    cause = error.__cause__ or error.__context__
+    return isinstance(error, ImportError) and isinstance(cause, KeyboardInterrupt)
 
 
 def exit_interrupted(command: str, from_command_line: bool) -> None:
