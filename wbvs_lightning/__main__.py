@@ -2,12 +2,12 @@ import os
 import signal
 import sys
 
+from .interrupts import interrupted_import
+
 try:
     from .cli import main
 except (KeyboardInterrupt, ImportError) as error:  # Ctrl-C while the libraries load
-    if isinstance(error, ImportError) and not isinstance(
-        error.__cause__ or error.__context__, KeyboardInterrupt
-    ):
+    if not isinstance(error, KeyboardInterrupt) and not interrupted_import(error):
         raise
     print("interrupted: nothing was started; rerun the same command", file=sys.stderr)
     sys.stderr.flush()

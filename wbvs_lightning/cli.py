@@ -21,6 +21,7 @@ from jsonargparse import ActionConfigFile, ActionYesNo, ArgumentError, ArgumentP
 from .experiments import bench_tools, tools
 from .experiments.lightning import LIGHTNING_COMMANDS, lightning_cli
 from .files import LockedError
+from .interrupts import interrupted_import
 from .sim.assets import AssetError
 from .sim.mitsuba_scene import RendererMissing
 
@@ -205,13 +206,6 @@ def main(argv: list[str] | None = None) -> None:
             raise
         print(f"error: {message}", file=sys.stderr)
         sys.exit(2)
-
-
-def interrupted_import(error: BaseException) -> bool:
-    """Whether Ctrl-C hit a native library as it loaded: its module init fails with an
-    ``ImportError`` ("initialization failed") raised from the ``KeyboardInterrupt``."""
-    cause = error.__cause__ or error.__context__
-    return isinstance(error, ImportError) and isinstance(cause, KeyboardInterrupt)
 
 
 def exit_interrupted(command: str, from_command_line: bool) -> None:
