@@ -91,6 +91,21 @@ FLAT_GREY = 0.5  # grey levels: a spread below this is a surface without texture
 AGREEMENT_SIDE_PX = 128  # the box of the shared object pixels is compared at this longer side
 PRINT_BAND_PX = (1.0, 3.0)  # the difference of Gaussians (sigmas at that size) kept of each image
 EDGE_PX = 2  # object pixels this near the silhouette are left out (the band-pass sees past it)
+GREY_WEIGHTS = np.array([0.299, 0.587, 0.114])  # RGB -> grey level (ITU-R BT.601 luma)
+
+
+def resized_like(
+    rgb: np.ndarray, mask: np.ndarray, like: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``rgb`` ``(H, W, 3)`` and its bool ``mask`` ``(H, W)`` at the size of the image ``like``
+    (area averaging for the image, nearest for the mask); unchanged where they match."""
+    if rgb.shape == like.shape:
+        return rgb, mask
+    import cv2
+
+    size = (like.shape[1], like.shape[0])
+    small = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), small
 
 
 def appearance_agreement(
@@ -106,15 +121,11 @@ def appearance_agreement(
     Image ``b`` is resized to ``a``'s size where they differ."""
     import cv2
 
-    if rgb_b.shape != rgb_a.shape:
-        size = (rgb_a.shape[1], rgb_a.shape[0])
-        rgb_b = cv2.resize(rgb_b, size, interpolation=cv2.INTER_AREA)
-        mask_b = cv2.resize(mask_b.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+    rgb_b, mask_b = resized_like(rgb_b, mask_b, rgb_a)
     shared = mask_a & mask_b
     if shared.sum() < MIN_SHARED_PX:
         return -np.inf
-    weights = np.array([0.299, 0.587, 0.114])
-    grey_a, grey_b = rgb_a.astype(np.float64) @ weights, rgb_b.astype(np.float64) @ weights
+    grey_a, grey_b = (rgb.astype(np.float64) @ GREY_WEIGHTS for rgb in (rgb_a, rgb_b))
     spread_a, spread_b = grey_a[shared].std(), grey_b[shared].std()
     if min(spread_a, spread_b) < FLAT_GREY:  # no texture to compare: alike if both are flat
         return 1.0 if max(spread_a, spread_b) < FLAT_GREY else 0.0

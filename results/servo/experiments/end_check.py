@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-GREY = np.array([0.299, 0.587, 0.114])
+from wbvs_lightning.servo.metrics import GREY_WEIGHTS, appearance_agreement, resized_like
 
 
 def run(args: argparse.Namespace) -> None:
@@ -50,19 +50,9 @@ def run(args: argparse.Namespace) -> None:
     print(f"{len(ends)} end checks kept in {args.out}/ends.npz")
 
 
-def same_size(rgb, mask, like):
-    import cv2
-
-    if rgb.shape == like.shape:
-        return rgb, mask
-    size = (like.shape[1], like.shape[0])
-    small = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
-    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), small
-
-
 def grey_ncc(rgb_a, mask_a, rgb_b, mask_b) -> float:
     shared = mask_a & mask_b
-    a, b = (rgb.astype(np.float64)[shared] @ GREY for rgb in (rgb_a, rgb_b))
+    a, b = (rgb.astype(np.float64)[shared] @ GREY_WEIGHTS for rgb in (rgb_a, rgb_b))
     return float(np.corrcoef(a, b)[0, 1])
 
 
@@ -71,7 +61,7 @@ def gradient_agreement(rgb_a, mask_a, rgb_b, mask_b) -> float:
 
     shared = mask_a & mask_b
     ga, gb = (
-        [cv2.Sobel(rgb.astype(np.float64) @ GREY, cv2.CV_64F, *d) for d in ((1, 0), (0, 1))]
+        [cv2.Sobel(rgb.astype(np.float64) @ GREY_WEIGHTS, cv2.CV_64F, *d) for d in ((1, 0), (0, 1))]
         for rgb in (rgb_a, rgb_b)
     )
     dot = (ga[0] * gb[0] + ga[1] * gb[1])[shared]
@@ -79,8 +69,6 @@ def gradient_agreement(rgb_a, mask_a, rgb_b, mask_b) -> float:
 
 
 def report(folders: list[Path]) -> None:
-    from wbvs_lightning.servo.metrics import appearance_agreement
-
     checks = {"grey": grey_ncc, "print": appearance_agreement, "gradients": gradient_agreement}
     scores: dict[str, dict[bool, list[float]]] = {name: {True: [], False: []} for name in checks}
     for folder in folders:
@@ -88,7 +76,9 @@ def report(folders: list[Path]) -> None:
         with open(folder / "episodes.csv") as handle:
             rows = [r for r in csv.DictReader(handle) if r["status"] in ("converged", "uncertain")]
         for i, row in enumerate(rows):  # one end check per such episode, in the run's order
-            rgb, mask = same_size(ends[f"tar_rgb_{i}"], ends[f"tar_mask_{i}"], ends[f"cur_rgb_{i}"])
+            rgb, mask = resized_like(
+                ends[f"tar_rgb_{i}"], ends[f"tar_mask_{i}"], ends[f"cur_rgb_{i}"]
+            )
             images = (
                 ends[f"cur_rgb_{i}"],
                 ends[f"cur_mask_{i}"].astype(bool),
