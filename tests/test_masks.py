@@ -1,4 +1,5 @@
-"""Masks from a segmenter: the object's class, stray pieces dropped, nothing when too little."""
+"""Masks from a segmenter: the object's class, off the surface it stands on, stray pieces
+dropped, nothing when too little."""
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ import yaml
 from torch import nn
 from torch.nn import functional as F
 
-from wbvs_lightning.masks import MaskPredictor
+from wbvs_lightning.masks import MaskPredictor, off_support
 from wbvs_lightning.models import SegmentationModule
 from wbvs_lightning.runs import RunError, load_segmenter
 
@@ -92,3 +93,48 @@ def test_a_pose_checkpoint_is_not_a_segmenter_and_back(segmenter_checkpoint, tmp
     torch.save({"hyper_parameters": {"_class_path": "wbvs_lightning.models.RPRModule"}}, foreign)
     with pytest.raises(RunError, match="holds a RPRModule, not a segmenter"):
         load_segmenter(foreign)
+
+
+def table_scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The depth of a tilted table 0.5 m away with a box 4 cm in front of it (rows and columns
+    24-40), the box's mask, and a segmenter's mask: the box and a halo of table around it (a
+    soft shadow taken for the object), the halo running past the table's far edge (row 4)."""
+    u, v = np.meshgrid(np.arange(64) + 0.5, np.arange(64) + 0.5)
+    depth = (0.5 / (1 - 0.004 * (v - 32))).astype(np.float32)  # farther up the image
+    depth[:4] = 3.0  # the floor, past the table's edge
+    box = np.zeros((64, 64), bool)
+    box[24:40, 24:40] = True
+    depth[box] -= 0.04
+    halo = np.zeros_like(box)
+    halo[2:46, 18:46] = True
+    return depth, box, halo
+
+
+def test_the_pixels_on_or_behind_the_support_surface_are_dropped():
+    depth, box, halo = table_scene()
+    np.testing.assert_array_equal(off_support(halo, depth), box)
+    np.testing.assert_array_equal(off_support(halo, np.zeros_like(depth)), halo)  # no depth
+    np.testing.assert_array_equal(off_support(np.zeros_like(box), depth), np.zeros_like(box))
+    near_table = depth.copy()
+    near_table[box] += 0.037  # 3 mm above the table: within the tolerance, dropped
+    assert not off_support(halo, near_table, 0.005)[box].any()
+    assert off_support(halo, near_table, 0.002)[box].all()
+
+
+def test_a_sliver_of_the_object_is_kept_though_the_object_surrounds_it():
+    depth, box, _ = table_scene()
+    sliver = np.zeros_like(box)
+    sliver[30:33, 28:36] = True  # the rest of the box hidden from the segmenter
+    np.testing.assert_array_equal(off_support(sliver, depth), sliver)
+
+
+def test_the_predictor_drops_the_support_surface_given_depth_and_checks_its_tolerance():
+    depth, box, halo = table_scene()
+    predictor = predictor_of(halo.astype(np.uint8))
+    image = np.zeros((64, 64, 3), np.uint8)
+    np.testing.assert_array_equal(predictor.mask(image, "box", depth), box)
+    np.testing.assert_array_equal(predictor.mask(image, "box"), halo)  # no depth: the image's
+    kept = MaskPredictor(predictor.module, support_tolerance_m=None)
+    np.testing.assert_array_equal(kept.mask(image, "box", depth), halo)
+    with pytest.raises(ValueError, match="support_tolerance_m=0.0 must be positive"):
+        MaskPredictor(predictor.module, support_tolerance_m=0.0)

@@ -32,6 +32,7 @@ def test_bench_segment_prints_iou_per_object_and_time_per_mask(
     assert set(figures["iou"]) == {"003_cracker_box", "009_gelatin_box"}
     assert all(0 <= v <= 1 for v in figures["iou"].values()) and figures["ms_per_mask"] > 0
     assert figures["images"] == 4 and figures["image_size"] == 64
+    assert "miou_image_alone" not in figures  # the cluttered renders come without depth
 
 
 def test_bench_segment_scores_an_episodes_files_images_in_either_world(
@@ -50,6 +51,8 @@ def test_bench_segment_scores_an_episodes_files_images_in_either_world(
         assert set(figures["iou"]) == {"003_cracker_box"}  # the file's object alone
         assert 0 <= figures["miou"] <= 1 and figures["images"] == 4  # targets and starts
         assert figures["image_size"] == SCENE.image_size
-    assert "4 images at 64 px" in capsys.readouterr().out
+        assert set(figures["iou_image_alone"]) == {"003_cracker_box"}  # and without depth
+    printed = capsys.readouterr().out
+    assert "4 images at 64 px" in printed and "IoU, image alone" in printed
     with pytest.raises(SystemExit):
         main([*arguments, "--world", "mitsuba"])  # it renders an episodes file's images

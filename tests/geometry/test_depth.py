@@ -9,9 +9,11 @@ from hypothesis import strategies as st
 from wbvs_lightning.geometry import (
     depth_interior,
     depth_to_normals,
+    depth_to_plane,
     depth_to_points,
     depth_to_surface_samples,
     pixels_to_points,
+    plane_depth,
     points_to_interaction,
     points_to_pixels,
     points_to_twist_jacobian,
@@ -132,3 +134,35 @@ def test_depth_is_trusted_only_inside_the_masks_outline():
     )
     assert valid.tolist() == [False, True]  # the outline's pixel, the inside's
     assert points[1, 2] == pytest.approx(0.5, abs=1e-6)
+
+
+def tilted_table(distance: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The depth of a plane seen obliquely, ``distance`` m away along its normal, and the
+    normal (facing the camera)."""
+    normal = np.array([0.0, 0.6, -0.8])
+    return (-distance / (rays() @ normal)).astype(np.float32), normal
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(0.3, 1.5), st.integers(0, 2**16))
+def test_the_plane_under_an_object_is_found_among_outliers_and_holes(distance, seed):
+    depth, _ = tilted_table(distance)
+    rng = np.random.default_rng(seed)
+    pixels = np.ones((SIZE, SIZE), bool)
+    table = depth.copy()
+    depth[20:40, 20:40] -= 0.05  # an object 5 cm in front of the table
+    depth[rng.random(depth.shape) < 0.1] = 0  # holes
+    plane = depth_to_plane(depth, pixels, 0.002, seed=seed)
+    rows, columns = np.nonzero(pixels)
+    np.testing.assert_allclose(plane_depth(plane, rows, columns), table[rows, columns], rtol=1e-4)
+
+
+def test_no_plane_without_enough_depth_or_agreement_and_none_behind_the_camera():
+    depth, _ = tilted_table()
+    few = np.zeros((SIZE, SIZE), bool)
+    few[0, :40] = True
+    assert depth_to_plane(depth, few, 0.002) is None  # 40 pixels
+    scattered = np.random.default_rng(0).uniform(0.3, 1.0, depth.shape).astype(np.float32)
+    assert depth_to_plane(scattered, np.ones_like(few), 0.002) is None
+    behind = np.array([0.0, 0.0, -1.0])  # 1 / z = -1: the plane z = -1 m
+    assert np.isinf(plane_depth(behind, np.arange(3), np.arange(3))).all()

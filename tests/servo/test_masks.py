@@ -23,7 +23,7 @@ class Recording(OracleController):
         self.seen = []
 
     def command(self, current, target):
-        self.seen.append((current.mask.copy(), target.mask.copy()))
+        self.seen.append((current, target))
         return super().command(current, target)
 
 
@@ -37,13 +37,18 @@ def run(base_file, assets, kinematics, masks, controller):
 @pytest.mark.parametrize("keep_target", [False, True])
 def test_the_controller_sees_the_segmenters_masks(base_file, assets, kinematics, keep_target):
     controller = Recording()
-    masks = PredictedMasks(predictor_of(BOX), keep_target=keep_target)
+    predictor = predictor_of(BOX)
+    masks = PredictedMasks(predictor, keep_target=keep_target)
     result = run(base_file, assets, kinematics, masks, controller)
     assert controller.seen and result.strict_success
-    predicted = BOX == 1
     for current, target in controller.seen:
-        np.testing.assert_array_equal(current, predicted)
-        assert np.array_equal(target, predicted) != keep_target  # kept: the simulator's
+        # the segmenter's box, less what the look's depth puts on the table
+        predicted = predictor.mask(current.rgb, "box", current.depth)
+        np.testing.assert_array_equal(current.mask, predicted)
+        assert predicted.any() and not predicted[BOX == 0].any()
+        assert predicted.sum() < (BOX == 1).sum()
+        expected = predictor.mask(target.rgb, "box", target.depth)
+        assert np.array_equal(target.mask, expected) != keep_target  # kept: the simulator's
     assert result.segment_ms > 0
 
 

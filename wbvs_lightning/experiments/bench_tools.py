@@ -9,7 +9,7 @@ import torch
 
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..files import check_writable
-from ..masks import MaskPredictor
+from ..masks import SUPPORT_TOLERANCE_M, MaskPredictor
 from ..servo.api import ServoConfig
 from ..sim.clutter import ClutterConfig
 from ..sim.mitsuba_scene import PathTracing
@@ -115,6 +115,7 @@ def bench_segment(
     episodes: str | None = None,
     world: str = "sapien",
     mitsuba: PathTracing = PathTracing(),
+    support_tolerance_m: float | None = SUPPORT_TOLERANCE_M,
 ) -> None:
     """Print a segmenter's IoU per object and time per mask as the servo loop uses it.
 
@@ -129,19 +130,21 @@ def bench_segment(
             this episodes file (or packaged name), rendered in --world.
         world: the renderer of --episodes' images: sapien or mitsuba (as servo --world).
         mitsuba: how the mitsuba world renders.
+        support_tolerance_m: --episodes' masks drop what lies this near the support surface
+            or beyond it, as the loop's (null: keep it).
     """
     if images < 1:
         raise ValueError(f"--images={images} must be at least 1")
     if episodes is None and world != "sapien":
         raise ValueError(f"--world={world} renders an episodes file's images: give --episodes")
-    predictor = MaskPredictor.load(segmenter)
+    predictor = MaskPredictor.load(segmenter, support_tolerance_m)
     if episodes is None:
         figures = segment_benchmark.measure(predictor, images, seed, clutter, asset_root)
     else:
         figures = segment_benchmark.measure_episodes(
             predictor, episodes, world, mitsuba, asset_root
         )
-    formats = {"IoU": "{:.3f}", "found nowhere": "{:.2f}"}
+    formats = {"IoU": "{:.3f}", "found nowhere": "{:.2f}", "IoU, image alone": "{:.3f}"}
     print(markdown_table(segment_benchmark.per_object(figures), formats, index=False))
     print(
         f"{figures['images']} images at {figures['image_size']} px: {figures['ms_per_mask']:.1f} "

@@ -148,3 +148,55 @@ def points_to_interaction(x: np.ndarray, y: np.ndarray, inverse_depth: np.ndarra
     rows_x = np.stack([-inverse_depth, zero, x * inverse_depth, x * y, -(1 + x * x), y], -1)
     rows_y = np.stack([zero, -inverse_depth, y * inverse_depth, 1 + y * y, -x * y, -x], -1)
     return np.stack([rows_x, rows_y], 1)
+
+
+def depth_to_plane(
+    depth: np.ndarray,
+    pixels: np.ndarray,
+    tolerance_m: float,
+    trials: int = 128,
+    samples: int = 2000,
+    min_share: float = 0.3,
+    seed: int = 0,
+) -> np.ndarray | None:
+    """The plane on which most of the depth at ``pixels`` ``(H, W)`` bool lies, or ``None``
+    where under 50 of them have depth or no plane holds ``min_share`` of them: RANSAC over
+    ``trials`` triples among ``samples`` of those pixels with depth (drawn with replacement;
+    all where fewer), then least squares over the best triple's inliers, the pixels whose
+    depth is within ``tolerance_m`` of the plane's.
+
+    A plane not through the camera centre has an inverse depth affine in the pixel, so no
+    ``K`` is needed: the plane is ``(3,)`` float64 ``(a, b, c)`` with ``1 / z = a u + b v + c``
+    (``plane_depth``)."""
+    rows, columns = np.nonzero(pixels & (depth > 0))
+    if len(rows) < 50:
+        return None
+    rng = np.random.default_rng(seed)
+    if len(rows) > samples:
+        chosen = rng.integers(0, len(rows), samples)
+        rows, columns = rows[chosen], columns[chosen]
+    z = depth[rows, columns].astype(np.float64)
+    A = np.stack([columns + 0.5, rows + 0.5, np.ones(len(rows))], 1)
+    triples = rng.integers(0, len(rows), (trials, 3))
+    A_triples = A[triples]
+    solvable = np.abs(np.linalg.det(A_triples)) > 1e-9
+    if not solvable.any():
+        return None
+    planes = np.linalg.solve(A_triples[solvable], (1 / z[triples[solvable]])[..., None])[..., 0]
+    inliers = np.abs(_inverse_to_depth(A @ planes.T) - z[:, None]) < tolerance_m
+    best = int(inliers.sum(0).argmax())
+    if inliers[:, best].sum() < min_share * len(rows):
+        return None
+    kept = inliers[:, best]
+    return np.linalg.lstsq(A[kept], 1 / z[kept], rcond=None)[0]
+
+
+def plane_depth(plane: np.ndarray, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """The depth (m) of ``depth_to_plane``'s ``plane`` at the pixels ``(rows, columns)``: inf
+    where the plane does not lie in front of the camera."""
+    inverse = plane[0] * (columns + 0.5) + plane[1] * (rows + 0.5) + plane[2]
+    return _inverse_to_depth(inverse)
+
+
+def _inverse_to_depth(inverse: np.ndarray) -> np.ndarray:
+    return np.where(inverse > 0, 1 / np.maximum(inverse, 1e-12), np.inf)

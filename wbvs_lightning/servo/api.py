@@ -279,6 +279,7 @@ class Servo:
     ) -> tuple[View, float]:
         """The look as a ``View`` (its mask the segmenter's where none is given) and the
         seconds its segmentation took."""
+        depth = _depth(depth, image)
         started = time.perf_counter()
         if mask is None:
             if self.segmenter is None or object_id is None:
@@ -287,12 +288,12 @@ class Servo:
                     "a segmenter (load_servo(ckpt, segmenter=...)) and give set_target an "
                     "object_id"
                 )
-            found = self.segmenter.masks(image, object_id)[0]
+            found = self.segmenter.masks(image, object_id, depth[None])[0]
         else:
             found = batched_masks(mask, image)[0]
         segment_s = time.perf_counter() - started if mask is None else 0.0
         pose = IDENTITY if T_world_cam is None else np.asarray(T_world_cam, np.float64)
-        view = View(image[0], found, _depth(depth, image), pose.astype(np.float32))
+        view = View(image[0], found, depth, pose.astype(np.float32))
         return view, segment_s
 
     def _believe(self, K: np.ndarray, image: np.ndarray) -> None:
