@@ -121,6 +121,12 @@ def test_the_pixels_on_or_behind_the_support_surface_are_dropped():
     assert off_support(halo, near_table, 0.002)[box].all()
 
 
+def test_a_mask_mostly_behind_the_plane_is_kept_whole():
+    depth, box, halo = table_scene()
+    depth[box] += 0.08  # the box now stands 4 cm behind the surface that fills the view
+    np.testing.assert_array_equal(off_support(box, depth), box)
+
+
 def test_a_sliver_of_the_object_is_kept_though_the_object_surrounds_it():
     depth, box, _ = table_scene()
     sliver = np.zeros_like(box)

@@ -26,9 +26,10 @@ def off_support(
     (``geometry.depth_to_plane``: the table of a tabletop view). A pixel whose depth is within
     ``tolerance_m`` of the plane's, or beyond it, is the table, a shadow on it or the floor past
     its edge: an object resting on the table lies in front of it. Unchanged where no such plane
-    is found (or no pixel has depth). The plane is the whole view's, not the mask's
-    surroundings': a mask that covers a sliver of the object has the rest of the object around
-    it."""
+    is found (or no pixel has depth), and where most of the mask lies behind the plane: that is
+    a distractor's face between the camera and the object, not its support. The plane is the
+    whole view's, not the mask's surroundings': a mask that covers a sliver of the object has
+    the rest of the object around it."""
     if not mask.any():
         return mask
     plane = depth_to_plane(depth, ~mask, tolerance_m)
@@ -36,7 +37,10 @@ def off_support(
         return mask
     rows, columns = np.nonzero(mask)
     z = depth[rows, columns]
-    on_support = (z > 0) & (z > plane_depth(plane, rows, columns) - tolerance_m)
+    support = plane_depth(plane, rows, columns)
+    if 2 * ((z > 0) & (z > support + tolerance_m)).sum() > len(z):
+        return mask  # mostly behind it: the plane is a face in front of the object
+    on_support = (z > 0) & (z > support - tolerance_m)
     kept = mask.copy()
     kept[rows[on_support], columns[on_support]] = False
     return kept

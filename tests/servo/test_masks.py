@@ -9,6 +9,7 @@ from tests.servo.conftest import SCENE
 from tests.test_masks import predictor_of
 from wbvs_lightning.experiments.reports.servo import read_results
 from wbvs_lightning.experiments.servo_run import default_out, run_benchmark
+from wbvs_lightning.masks import SUPPORT_TOLERANCE_M
 from wbvs_lightning.servo.controllers import OracleController
 from wbvs_lightning.servo.episodes import load_episodes
 from wbvs_lightning.servo.loop import LoopConfig, PredictedMasks, run_episode
@@ -91,10 +92,21 @@ def test_a_benchmark_on_predicted_masks_records_its_segmenter(
     )
     identity = json.loads((out / "identity.json").read_text())
     assert identity["masks"] == "predicted" and len(identity["segmenter_sha256"]) == 64
+    assert identity["support_tolerance_m"] == SUPPORT_TOLERANCE_M
     rows = read_results(out / "episodes.csv")
     assert len(rows) == 2 and all(row["segment_ms"] > 0 for row in rows)
     assert summary["overall"]["segment_ms"] > 0
     with pytest.raises(ValueError, match="holds another run"):  # not the simulator's masks
         run_benchmark("features", base_file, out, progress=False)
+    with pytest.raises(ValueError, match="holds another run"):  # the support surface kept
+        run_benchmark(
+            "features",
+            base_file,
+            out,
+            progress=False,
+            masks="predicted",
+            segmenter=segmenter_checkpoint,
+            support_tolerance_m=None,
+        )
     assert default_out("features", "ycb6.json", masks="predicted").name == "features_ycb6_predicted"
     assert default_out("features", "ycb6.json").name == "features_ycb6"

@@ -12,6 +12,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..files import check_writable, exclusive_lock
+from ..masks import SUPPORT_TOLERANCE_M
 from ..servo.controllers import (
     DEFAULT_FINE,
     HANDOVER_DEG,
@@ -125,6 +126,7 @@ def run_benchmark(
     handover_m: float = HANDOVER_M,
     masks: str = "simulator",
     segmenter: str | Path | None = None,
+    support_tolerance_m: float | None = SUPPORT_TOLERANCE_M,
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
@@ -135,7 +137,8 @@ def run_benchmark(
     scene's one wrist camera (``wrist_image_size`` overrides its size), saving a trajectory strip of
     the first ``strips`` episodes of each object; rewrite the reports at the end. ``masks``: the
     simulator's, or the ``segmenter``'s (``predicted``: the target image's too;
-    ``predicted-current``: the target keeps its given mask). Everything is checked before the
+    ``predicted-current``: the target keeps its given mask), off the support surface within
+    ``support_tolerance_m`` (``MaskPredictor``). Everything is checked before the
     first episode runs; the folder is locked while the run writes into it (a second run into it
     stops, naming the first's process). ``match_light``, ``rolls`` and ``min_visible``: the
     learned stage's (``make_controller``). ``world``: the renderer of the episodes
@@ -145,7 +148,9 @@ def run_benchmark(
     check_world(world)
     if wrist_image_size is not None and not 16 <= wrist_image_size <= 2048:
         raise ValueError(f"--wrist_image_size={wrist_image_size} must be 16..2048 px")
-    predicted = PredictedMasks.of(masks, None if segmenter is None else str(segmenter))
+    predicted = PredictedMasks.of(
+        masks, None if segmenter is None else str(segmenter), support_tolerance_m
+    )
     check_writable(Path(out), "--out")
     source = resolve_episodes_path(episodes_file)
     episodes, scene_config = load_episodes(source, known_objects(asset_root), objects)
@@ -174,6 +179,7 @@ def run_benchmark(
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
         identity |= {"masks": predicted.source, "segmenter": str(segmenter)}
         identity["segmenter_sha256"] = sha256_of(Path(segmenter))
+        identity["support_tolerance_m"] = support_tolerance_m
     if world != "sapien":  # (a SAPIEN folder records no such keys, as those from before)
         identity |= {"world": world, "tracing": asdict(tracing)}
     kinematics = PandaKinematics()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..data.datamodule import DEFAULT_OBJECTS
 from ..data.folders import export_views as export_view_folders
+from ..masks import SUPPORT_TOLERANCE_M
 from ..servo.controllers import DEFAULT_FINE, HANDOVER_DEG, HANDOVER_M, MIN_VISIBLE_SHARE
 from ..servo.loop import DEFAULT_LOOP, LoopConfig
 from ..servo.making import make_episodes_file, perturbation_kinds
@@ -72,6 +73,7 @@ def servo(
     asset_root: str | None = None,
     masks: str = "simulator",
     segmenter: str | None = None,
+    support_tolerance_m: float | None = SUPPORT_TOLERANCE_M,
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
@@ -97,6 +99,8 @@ def servo(
             image) or predicted-current (the target image keeps the simulator's, as a mask a
             user draws once).
         segmenter: checkpoint of fit -c sweeps/segment.yaml, for predicted masks.
+        support_tolerance_m: a predicted mask leaves out what the look's depth puts this near
+            the surface the object stands on, or beyond it (masks.off_support; null: keeps it).
         match_light: the learned stage first brings each current image to the target image's
             light (one gain a colour channel, as the object and the scene around it agree).
         rolls: the learned stage's estimate is the mean over this many copies of the current
@@ -123,6 +127,7 @@ def servo(
         handover_m=handover_m,
         masks=masks,
         segmenter=segmenter,
+        support_tolerance_m=support_tolerance_m,
         match_light=match_light,
         rolls=rolls,
         min_visible=min_visible,

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from ..geometry import transform_interpolate, transform_interpolate_geodesic, transform_points
-from ..masks import MaskPredictor
+from ..masks import SUPPORT_TOLERANCE_M, MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
 from ..sim.kinematics import PandaKinematics
@@ -64,8 +64,14 @@ class PredictedMasks:
     keep_target: bool = False
 
     @classmethod
-    def of(cls, source: str, segmenter: str | None) -> "PredictedMasks | None":
-        """The masks of ``source`` (one of ``MASK_SOURCES``; ``simulator``: ``None``)."""
+    def of(
+        cls,
+        source: str,
+        segmenter: str | None,
+        support_tolerance_m: float | None = SUPPORT_TOLERANCE_M,
+    ) -> "PredictedMasks | None":
+        """The masks of ``source`` (one of ``MASK_SOURCES``; ``simulator``: ``None``), off the
+        support surface within ``support_tolerance_m`` (``MaskPredictor``)."""
         if source not in MASK_SOURCES:
             raise ValueError(f"masks={source!r} must be one of {', '.join(MASK_SOURCES)}")
         if source == "simulator":
@@ -78,7 +84,8 @@ class PredictedMasks:
             raise ValueError(
                 f"masks={source} needs --segmenter, a checkpoint of fit -c sweeps/segment.yaml"
             )
-        return cls(MaskPredictor.load(segmenter), keep_target=source == "predicted-current")
+        predictor = MaskPredictor.load(segmenter, support_tolerance_m)
+        return cls(predictor, keep_target=source == "predicted-current")
 
     @property
     def source(self) -> str:
