@@ -110,9 +110,19 @@ def table_scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return depth, box, halo
 
 
+def within(mask: np.ndarray, pixels: int) -> np.ndarray:
+    """The pixels at most ``pixels`` from ``mask`` (a square neighbourhood)."""
+    near = np.zeros_like(mask)
+    for dy in range(-pixels, pixels + 1):
+        for dx in range(-pixels, pixels + 1):
+            near |= np.roll(mask, (dy, dx), (0, 1))
+    return near
+
+
 def test_the_pixels_on_or_behind_the_support_surface_are_dropped():
     depth, box, halo = table_scene()
-    np.testing.assert_array_equal(off_support(halo, depth), box)
+    np.testing.assert_array_equal(off_support(halo, depth, outline_px=0), box)
+    np.testing.assert_array_equal(off_support(halo, depth), halo & within(box, 2))  # its rim
     np.testing.assert_array_equal(off_support(halo, np.zeros_like(depth)), halo)  # no depth
     np.testing.assert_array_equal(off_support(np.zeros_like(box), depth), np.zeros_like(box))
     near_table = depth.copy()
@@ -138,7 +148,7 @@ def test_the_predictor_drops_the_support_surface_given_depth_and_checks_its_tole
     depth, box, halo = table_scene()
     predictor = predictor_of(halo.astype(np.uint8))
     image = np.zeros((64, 64, 3), np.uint8)
-    np.testing.assert_array_equal(predictor.mask(image, "box", depth), box)
+    np.testing.assert_array_equal(predictor.mask(image, "box", depth), within(box, 2))
     np.testing.assert_array_equal(predictor.mask(image, "box"), halo)  # no depth: the image's
     kept = MaskPredictor(predictor.module, support_tolerance_m=None)
     np.testing.assert_array_equal(kept.mask(image, "box", depth), halo)

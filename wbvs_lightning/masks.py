@@ -16,20 +16,26 @@ from .views import images_to_tensor, reduce_rgb
 MIN_OBJECT_FRACTION = 0.0005  # of the image: less of the object than this is not seen
 KEEP_FRACTION = 0.2  # of the largest piece: smaller pieces are stray pixels, not the object
 SUPPORT_TOLERANCE_M = 0.005  # this near the support plane's depth, or behind it, is not the object
+SUPPORT_OUTLINE_PX = 2  # of the mask's own outline kept around what stands off the support
 
 
 def off_support(
-    mask: np.ndarray, depth: np.ndarray, tolerance_m: float = SUPPORT_TOLERANCE_M
+    mask: np.ndarray,
+    depth: np.ndarray,
+    tolerance_m: float = SUPPORT_TOLERANCE_M,
+    outline_px: int = SUPPORT_OUTLINE_PX,
 ) -> np.ndarray:
     """``mask`` ``(H, W)`` bool without the pixels on or behind the surface the object stands
     on: the plane most of the depth ``(H, W)`` (m, 0: none) outside the mask lies on
     (``geometry.depth_to_plane``: the table of a tabletop view). A pixel whose depth is within
     ``tolerance_m`` of the plane's, or beyond it, is the table, a shadow on it or the floor past
-    its edge: an object resting on the table lies in front of it. Unchanged where no such plane
-    is found (or no pixel has depth), and where most of the mask lies behind the plane: that is
-    a distractor's face between the camera and the object, not its support. The plane is the
-    whole view's, not the mask's surroundings': a mask that covers a sliver of the object has
-    the rest of the object around it."""
+    its edge: an object resting on the table lies in front of it. The mask's pixels within
+    ``outline_px`` of what stands off the plane stay: the object's rim and the segmenter's own
+    outline, which the loop was tuned on; what the segmenter took for the object further out
+    goes. Unchanged where no such plane is found (or no pixel has depth), and where most of the
+    mask lies behind the plane: that is a distractor's face between the camera and the object,
+    not its support. The plane is the whole view's, not the mask's surroundings': a mask that
+    covers a sliver of the object has the rest of the object around it."""
     if not mask.any():
         return mask
     plane = depth_to_plane(depth, ~mask, tolerance_m)
@@ -41,8 +47,11 @@ def off_support(
     if 2 * ((z > 0) & (z > support + tolerance_m)).sum() > len(z):
         return mask  # mostly behind it: the plane is a face in front of the object
     on_support = (z > 0) & (z > support - tolerance_m)
-    kept = mask.copy()
-    kept[rows[on_support], columns[on_support]] = False
+    kept = np.zeros_like(mask)
+    kept[rows[~on_support], columns[~on_support]] = True
+    if outline_px > 0:
+        reach = np.ones((2 * outline_px + 1, 2 * outline_px + 1), np.uint8)
+        kept |= mask & (cv2.dilate(kept.astype(np.uint8), reach) > 0)
     return kept
 
 
