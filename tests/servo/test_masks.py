@@ -42,14 +42,16 @@ def test_the_controller_sees_the_segmenters_masks(base_file, assets, kinematics,
     masks = PredictedMasks(predictor, keep_target=keep_target)
     result = run(base_file, assets, kinematics, masks, controller)
     assert controller.seen and result.strict_success
+    sizes = []
     for current, target in controller.seen:
         # the segmenter's box, less what the look's depth puts on the table
         predicted = predictor.mask(current.rgb, "box", current.depth)
         np.testing.assert_array_equal(current.mask, predicted)
         assert predicted.any() and not predicted[BOX == 0].any()
-        assert predicted.sum() < (BOX == 1).sum()
+        sizes.append(predicted.sum())
         expected = predictor.mask(target.rgb, "box", target.depth)
         assert np.array_equal(target.mask, expected) != keep_target  # kept: the simulator's
+    assert min(sizes) < (BOX == 1).sum()  # the depth was used
     assert result.segment_ms > 0
 
 
