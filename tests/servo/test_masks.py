@@ -84,14 +84,19 @@ def test_a_benchmark_on_predicted_masks_records_its_segmenter(
     base_file, segmenter_checkpoint, tmp_path
 ):
     out = tmp_path / "features"
-    summary = run_benchmark(
-        "features",
-        base_file,
-        out,
-        progress=False,
-        masks="predicted",
-        segmenter=segmenter_checkpoint,
-    )
+
+    def predicted(**options) -> dict:
+        return run_benchmark(
+            "features",
+            base_file,
+            out,
+            progress=False,
+            masks="predicted",
+            segmenter=segmenter_checkpoint,
+            **options,
+        )
+
+    summary = predicted()
     identity = json.loads((out / "identity.json").read_text())
     assert identity["masks"] == "predicted" and len(identity["segmenter_sha256"]) == 64
     assert identity["support_tolerance_m"] == SUPPORT_TOLERANCE_M
@@ -101,14 +106,6 @@ def test_a_benchmark_on_predicted_masks_records_its_segmenter(
     with pytest.raises(ValueError, match="holds another run"):  # not the simulator's masks
         run_benchmark("features", base_file, out, progress=False)
     with pytest.raises(ValueError, match="holds another run"):  # the support surface kept
-        run_benchmark(
-            "features",
-            base_file,
-            out,
-            progress=False,
-            masks="predicted",
-            segmenter=segmenter_checkpoint,
-            support_tolerance_m=None,
-        )
+        predicted(support_tolerance_m=None)
     assert default_out("features", "ycb6.json", masks="predicted").name == "features_ycb6_predicted"
     assert default_out("features", "ycb6.json").name == "features_ycb6"
