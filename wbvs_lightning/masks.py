@@ -43,10 +43,10 @@ def off_support(
         return mask
     rows, columns = np.nonzero(mask)
     z = depth[rows, columns]
-    support = plane_depth(plane, rows, columns)
-    if 2 * ((z > 0) & (z > support + tolerance_m)).sum() > len(z):
+    support, seen = plane_depth(plane, rows, columns), z > 0
+    if 2 * (seen & (z > support + tolerance_m)).sum() > len(z):
         return mask  # mostly behind it: the plane is a face in front of the object
-    on_support = (z > 0) & (z > support - tolerance_m)
+    on_support = seen & (z > support - tolerance_m)
     kept = np.zeros_like(mask)
     kept[rows[~on_support], columns[~on_support]] = True
     if outline_px > 0:
@@ -77,8 +77,8 @@ class MaskPredictor:
     ) -> None:
         if support_tolerance_m is not None and support_tolerance_m <= 0:
             raise ValueError(
-                f"support_tolerance_m={support_tolerance_m} must be positive (None: keep the "
-                "pixels on the support surface)"
+                f"support_tolerance_m={support_tolerance_m} must be positive (null, or None in "
+                "Python: keep the pixels on the support surface)"
             )
         self.module = module.eval()
         self.min_fraction, self.keep_fraction = min_fraction, keep_fraction
