@@ -201,6 +201,7 @@ def test_wrong_checkpoint_kind_is_refused(tmp_path):
     assert controller.pair.centering and controller.render.image_size == 32
     hybrid = make_controller("ours+vs", checkpoint, SCENE.K.numpy())
     assert isinstance(hybrid, HybridController) and hybrid.name == "ours+vs"
+    assert make_controller("ours+vs", checkpoint, SCENE.K.numpy(), near_start=True).near_start
     # the learned stage reduces the 160 px camera to its training render and acts on it
     kinematics = PandaKinematics()
     start = kinematics.camera_pose(torch.tensor([HOME_Q]))[0].numpy()
@@ -849,6 +850,57 @@ def test_a_reduced_coarse_look_hands_over_with_a_coarse_move_and_the_fine_stage_
     stay = unreachable.unreachable(reduced, full)
     assert np.array_equal(stay.T_world_cam, reduced.T_world_cam) and not stay.final
     assert unreachable.look_size() is None
+
+
+def test_a_start_the_fine_stage_finds_near_is_handed_over_at_once_on_a_full_look():
+    """``near_start``: the first look, taken in full, goes to the fine stage first; its move
+    is taken (located) where it acts on evidence and is within twice the hand-over
+    thresholds. A far or ``local`` answer, or a reduced look, leaves the coarse stage leading,
+    the fine stage reset. Off, the first look is the coarse stage's."""
+    from wbvs_lightning.recipe import View
+
+    def view(size, turn_deg=0.0):
+        pose = np.eye(4, dtype=np.float32)
+        turn = math.radians(turn_deg)
+        pose[:2, :2] = [[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]]
+        blank = np.zeros((size, size, 3), np.uint8), np.ones((size, size), bool)
+        return View(*blank, np.ones((size, size), np.float32), pose)
+
+    class Counted(ScriptedFine):
+        resets = 0
+
+        def reset(self):
+            self.resets += 1
+
+    near_target, far_target, current = view(4, 15), view(4, 30), view(4)
+    coarse = ReducedCoarse([90], size=2)
+    hybrid = HybridController(coarse, ScriptedFine([True, True]), near_start=True)
+    hybrid.reset()
+    assert hybrid.look_size() is None  # the first look in full
+    first = hybrid.command(current, near_target)
+    assert first.stage == "fine" and np.allclose(first.T_world_cam, near_target.T_world_cam)
+    assert hybrid.located and coarse.degrees == [90]  # the learned stage not asked
+    assert hybrid.look_size() is None and hybrid.command(current, near_target).stage == "fine"
+    # the fine stage's move 30 deg, three times the 10-deg threshold: the coarse stage leads
+    fine = Counted([True, True])
+    far = HybridController(ReducedCoarse([90, 40], size=2), fine, near_start=True)
+    far.reset()
+    resets = fine.resets
+    assert far.command(current, far_target).stage == "coarse" and fine.resets == resets + 1
+    assert far.look_size() == 2 and not far.located and fine.sees == [True]
+    # a local stage (a linearisation) is no evidence of where the target is
+    fine = ScriptedFine([True], local=True)
+    local = HybridController(ReducedCoarse([90], size=2), fine, near_start=True)
+    local.reset()
+    assert local.command(current, near_target).stage == "coarse"
+    # a reduced first look (the camera's low-resolution mode): not shown to the fine stage
+    reduced = HybridController(ReducedCoarse([90], size=2), ScriptedFine([True]), near_start=True)
+    reduced.reset()
+    assert reduced.command(view(2), near_target).stage == "coarse"
+    # off (the default): the coarse stage reads the first look, at its own size
+    off = HybridController(ReducedCoarse([90], size=2), ScriptedFine([True]))
+    off.reset()
+    assert off.look_size() == 2 and off.command(current, near_target).stage == "coarse"
 
 
 def test_view_intrinsics_scale_with_the_image_size():

@@ -130,6 +130,7 @@ def run_benchmark(
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
+    near_start: bool = False,
     world: str = "sapien",
     tracing: PathTracing = PathTracing(),
 ) -> dict:
@@ -141,8 +142,8 @@ def run_benchmark(
     ``support_tolerance_m`` (``MaskPredictor``). Everything is checked before the
     first episode runs; the folder is locked while the run writes into it (a second run into it
     stops, naming the first's process). ``match_light``, ``rolls`` and ``min_visible``: the
-    learned stage's (``make_controller``). ``world``: the renderer of the episodes
-    (``sim.worlds``), Mitsuba's rendering as ``tracing`` says."""
+    learned stage's, ``near_start`` the hybrid's (``make_controller``). ``world``: the
+    renderer of the episodes (``sim.worlds``), Mitsuba's rendering as ``tracing`` says."""
     check_controller(controller_kind, fine, handover_deg, handover_m)  # before --out is made
     check_min_visible(min_visible)
     check_world(world)
@@ -165,6 +166,7 @@ def run_benchmark(
         match_light,
         rolls,
         min_visible=min_visible,
+        near_start=near_start,
     )
     learned = controller.coarse if isinstance(controller, HybridController) else controller
     if isinstance(learned, LearnedController):
@@ -176,6 +178,8 @@ def run_benchmark(
     )
     if isinstance(learned, LearnedController):  # (folders from before the option: no such key)
         identity |= learned_stage_identity(match_light, rolls, min_visible)
+    if near_start and isinstance(controller, HybridController):  # (off: no such key)
+        identity["near_start"] = True
     if predicted is not None:  # (a folder of the simulator's masks records no such keys)
         identity |= {"masks": predicted.source, "segmenter": str(segmenter)}
         identity["segmenter_sha256"] = sha256_of(Path(segmenter))

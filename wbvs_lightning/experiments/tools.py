@@ -77,6 +77,7 @@ def servo(
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
+    near_start: bool = False,
     world: str = "sapien",
     mitsuba: PathTracing = PathTracing(),
 ) -> None:
@@ -108,6 +109,9 @@ def servo(
             centred model only).
         min_visible: the learned stage does not act on a look showing less than this share of
             the object's apparent size in the target image (mostly hidden; 0: it always acts).
+        near_start: a +vs controller shows the first look to the fine stage first, and hands
+            over at once where that stage's evidence puts the camera within twice the
+            hand-over thresholds.
         world: the renderer of the episodes: sapien (everything was trained on it) or mitsuba
             (a path tracer, a test domain only; docs/servo.md).
         mitsuba: how the mitsuba world renders (samples a pixel, bounces, the light's size).
@@ -131,6 +135,7 @@ def servo(
         match_light=match_light,
         rolls=rolls,
         min_visible=min_visible,
+        near_start=near_start,
         world=world,
         tracing=mitsuba,
     )

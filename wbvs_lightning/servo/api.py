@@ -371,18 +371,22 @@ def load_servo(
     fine: str = DEFAULT_FINE,
     handover_deg: float = HANDOVER_DEG,
     handover_m: float = HANDOVER_M,
+    near_start: bool = False,
 ) -> Servo:
     """The servo of a ``fit`` checkpoint (``controller``: ``ours+vs`` by default, or any learned
     one of ``controllers.CONTROLLERS``) with the ``fine`` stage after the hand-over
-    (``handover_deg`` / ``handover_m``); ``segmenter``: a ``fit -c sweeps/segment.yaml``
-    checkpoint that finds the object's masks where a look comes without one."""
+    (``handover_deg`` / ``handover_m``; ``near_start``: ``HybridController``'s); ``segmenter``:
+    a ``fit -c sweeps/segment.yaml`` checkpoint that finds the object's masks where a look comes
+    without one."""
     if controller.removesuffix("+vs") not in LEARNED_MODELS:
         raise ValueError(
             f"controller={controller!r}: load_servo needs a learned one "
             f"({', '.join(LEARNED_MODELS)}, each alone or +vs); build any other with "
             "make_controller and pass it to Servo"
         )
-    stages = make_controller(controller, checkpoint, None, fine, handover_deg, handover_m)
+    stages = make_controller(
+        controller, checkpoint, None, fine, handover_deg, handover_m, near_start=near_start
+    )
     masks = None if segmenter is None else MaskPredictor.load(segmenter)
     learned = stages.coarse if isinstance(stages, HybridController) else stages
     if masks is not None and isinstance(learned, LearnedController) and learned.objects:

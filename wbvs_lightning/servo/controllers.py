@@ -255,7 +255,14 @@ class HybridController(Controller):
     instead (``None``). A coarse move the loop undid (it lost the object: ``returned``) was a
     wrong estimate, and hands over too. Until the hand-over it asks for the coarse stage's
     image size (``look_size``); a hand-over decided on such a reduced look takes that look's
-    coarse move, and the fine stage acts from the next look, at the camera's resolution."""
+    coarse move, and the fine stage acts from the next look, at the camera's resolution.
+
+    With ``near_start`` (an option, off by default) the first look of an episode is taken at
+    the camera's resolution and shown to the fine stage first: where a stage acting on evidence
+    of its own (not ``local``) answers a move within ``FALLBACK_LIMIT`` times the hand-over
+    thresholds, the camera starts near the target and the fine stage takes over at once,
+    located. A few degrees from a symmetric object's target the learned stage may answer any
+    turn about its axis: a can 4.5 deg from its target was once thrown 98 deg off."""
 
     def __init__(
         self,
@@ -263,14 +270,17 @@ class HybridController(Controller):
         fine: FineStage,
         handover_deg: float = 10.0,
         handover_m: float = 0.03,
+        near_start: bool = False,
     ) -> None:
         self.coarse, self.fine = coarse, fine
         self.handover_deg, self.handover_m = handover_deg, handover_m
+        self.near_start = near_start
         self.name = f"{coarse.name}+vs"
         self.reset()
 
     def reset(self) -> None:
         self.handed_over, self.located, self.last_move = False, False, np.inf
+        self.first_look = self.near_start
         self.fine.reset()
 
     def set_intrinsics(self, K: np.ndarray) -> None:
@@ -278,6 +288,11 @@ class HybridController(Controller):
         self.fine.set_intrinsics(K)
 
     def command(self, current: View, target: View) -> Command | None:
+        if self.first_look:
+            self.first_look = False
+            near = self._near_start(current, target)
+            if near is not None:
+                return near
         if self.handed_over:
             return self._handed_over(current, target)
         coarse = self.coarse.command(current, target)
@@ -291,6 +306,20 @@ class HybridController(Controller):
                 return Command(coarse.T_world_cam, "coarse", final=False)
             return self._handed_over(current, target, coarse)
         return Command(coarse.T_world_cam, "coarse", final=False)
+
+    def _near_start(self, current: View, target: View) -> Command | None:
+        """The fine stage's move where it acts on evidence and that move is within the
+        fall-back limit (the hand-over, located); ``None`` otherwise, the fine stage's state
+        forgotten."""
+        if _reduced(current, target):
+            return None
+        fine = self._fine(current, target)
+        near = fine is not None and self._move(fine, current) < FALLBACK_LIMIT
+        if near and not self.fine.local:
+            self.handed_over = self.located = True
+            return fine
+        self.fine.reset()
+        return None
 
     def _fine(self, current: View, target: View) -> Command | None:
         pose = self.fine.next_camera_pose(current, target)
@@ -316,8 +345,8 @@ class HybridController(Controller):
 
     def look_size(self) -> int | None:
         """The coarse stage's size until the hand-over, then the camera's own for the fine
-        stage."""
-        return None if self.handed_over else self.coarse.look_size()
+        stage (and for the first look, with ``near_start``)."""
+        return None if self.handed_over or self.first_look else self.coarse.look_size()
 
     def learned_turn_deg(self, current: View, target: View) -> float | None:
         return self.coarse.learned_turn_deg(current, target)
@@ -383,12 +412,14 @@ def make_controller(
     match_light: bool = True,
     rolls: int = 1,
     min_visible: float = MIN_VISIBLE_SHARE,
+    near_start: bool = False,
 ) -> Controller:
     """``oracle``; a fine stage alone (``ibvs``, ``features``, ``photometric``; they need the
     camera's ``K``); ``ours`` / ``rpr`` / ``abs`` from a checkpoint of the matching model kind
     (equivariant, relative or absolute pose regression); or the hybrids ``<kind>+vs``, that
     model followed by the ``fine`` stage. ``match_light``, ``rolls`` and ``min_visible``: the
-    learned stage's (see ``LearnedController``)."""
+    learned stage's (see ``LearnedController``); ``near_start``: the hybrid's
+    (``HybridController``)."""
     check_controller(kind, fine, handover_deg, handover_m)
     if kind == "oracle":
         return OracleController()
@@ -410,7 +441,8 @@ def make_controller(
     )
     if kind == learned:
         return controller
-    return HybridController(controller, FINE_STAGES[fine](K), handover_deg, handover_m)
+    fine_stage = FINE_STAGES[fine](K)
+    return HybridController(controller, fine_stage, handover_deg, handover_m, near_start)
 
 
 __all__ = [
