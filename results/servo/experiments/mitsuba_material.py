@@ -27,7 +27,7 @@ def main() -> None:
 
         def load_dict(spec, *rest, **kwargs):
             bsdf = spec.get("bsdf") if isinstance(spec, dict) else None
-            if spec.get("type") == "obj" and bsdf and bsdf.get("type") == "diffuse":
+            if bsdf and spec["type"] == "obj" and bsdf["type"] == "diffuse":
                 spec = dict(spec)
                 spec["bsdf"] = {
                     "type": "roughplastic",
