@@ -1,3 +1,7 @@
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from tests.meshes import textured_box
@@ -72,3 +76,34 @@ def test_meshes_that_cannot_be_learnt_are_refused_with_the_fix(tmp_path):
     twice = textured_box(tmp_path / "a" / "box.glb")
     with pytest.raises(AssetError, match="twice"):
         load_objects([str(twice), str(textured_box(tmp_path / "b" / "box.glb"))])
+
+
+CTRL_C_AS_TRIMESH_LOADS_NETWORKX = """
+import signal, sys
+from pathlib import Path
+
+class CtrlCAtNetworkxsShortestPaths:  # the moment of the CI failure
+    def find_spec(self, name, path=None, target=None):
+        if name == "networkx.algorithms.shortest_paths":
+            sys.meta_path.remove(self)
+            signal.raise_signal(signal.SIGINT)
+
+sys.meta_path.insert(0, CtrlCAtNetworkxsShortestPaths())
+from wbvs_lightning.sim.assets import _mesh_vertices
+try:
+    _mesh_vertices(Path(sys.argv[1]))
+    print("not interrupted")
+except KeyboardInterrupt:
+    print("interrupted")
+import networkx
+print(hasattr(networkx, "single_source_shortest_path"))
+"""
+
+
+def test_a_ctrl_c_as_trimesh_loads_its_libraries_interrupts_and_leaves_them_whole(tmp_path):
+    mesh = textured_box(tmp_path / "box.glb")
+    child = subprocess.run(
+        [sys.executable, "-c", CTRL_C_AS_TRIMESH_LOADS_NETWORKX, str(mesh)],
+        capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2], timeout=120,
+    )  # fmt: skip
+    assert child.stdout.split() == ["interrupted", "True"], child.stderr

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..interrupts import import_holding_interrupts
 from ..recipe import MESH_SUFFIXES, is_mesh_path
 
 ASSET_ENV_VAR = "WBVS_YCB_ROOT"
@@ -102,8 +103,7 @@ def _missing_textures(mesh_path: Path) -> list[Path]:
 def _mesh_vertices(mesh_path: Path) -> np.ndarray:
     """The mesh's vertices, once it is known to be renderable: faces, finite vertices, and a
     texture or colours to learn from."""
-    import trimesh
-
+    trimesh = import_holding_interrupts("trimesh")
     fix = "replace it with a textured mesh (.obj with its .mtl and image, .glb, .ply)"
     try:
         mesh = trimesh.load(mesh_path, force="mesh", process=False)
