@@ -3,7 +3,7 @@ import sys
 
 import pytest
 
-from wbvs_lightning.interrupts import import_holding_interrupts
+from wbvs_lightning.interrupts import interrupts_held
 
 SWALLOWING_MODULE = """
 import signal
@@ -27,8 +27,8 @@ def swallowing_module(tmp_path, monkeypatch):
 def test_a_ctrl_c_during_an_import_that_swallows_it_is_delivered_once_the_import_is_whole(
     swallowing_module,
 ):
-    with pytest.raises(KeyboardInterrupt):
-        import_holding_interrupts(swallowing_module)
+    with pytest.raises(KeyboardInterrupt), interrupts_held():
+        __import__(swallowing_module)
     assert sys.modules[swallowing_module].loaded_whole
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
@@ -43,11 +43,14 @@ def test_without_the_hold_the_module_swallows_the_ctrl_c_and_is_left_half_loaded
 def test_a_ctrl_c_held_where_it_was_ignored_stays_ignored(swallowing_module):
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        assert import_holding_interrupts(swallowing_module).loaded_whole
+        with interrupts_held():
+            assert __import__(swallowing_module).loaded_whole
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, previous)
 
 
-def test_an_import_without_a_ctrl_c_returns_the_module():
-    assert import_holding_interrupts("json") is sys.modules["json"]
+def test_a_block_without_a_ctrl_c_runs_through_and_restores_the_handler():
+    with interrupts_held():
+        assert signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..interrupts import import_holding_interrupts
+from ..interrupts import interrupts_held
 from ..recipe import MESH_SUFFIXES, is_mesh_path
 
 ASSET_ENV_VAR = "WBVS_YCB_ROOT"
@@ -103,10 +103,12 @@ def _missing_textures(mesh_path: Path) -> list[Path]:
 def _mesh_vertices(mesh_path: Path) -> np.ndarray:
     """The mesh's vertices, once it is known to be renderable: faces, finite vertices, and a
     texture or colours to learn from."""
-    trimesh = import_holding_interrupts("trimesh")
     fix = "replace it with a textured mesh (.obj with its .mtl and image, .glb, .ply)"
     try:
-        mesh = trimesh.load(mesh_path, force="mesh", process=False)
+        with interrupts_held():  # trimesh imports its libraries as it loads
+            import trimesh
+
+            mesh = trimesh.load(mesh_path, force="mesh", process=False)
     except Exception as error:  # trimesh raises many types for a broken file
         raise AssetError(f"mesh {mesh_path} could not be read ({error}); {fix}") from error
     vertices = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=np.float32)

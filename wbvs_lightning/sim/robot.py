@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from ..geometry import intrinsics_from_fov
-from ..interrupts import import_holding_interrupts
+from ..interrupts import interrupts_held
 from ..perturbations import (
     SCENE_AMBIENT,
     SCENE_DIRECTIONAL,
@@ -112,10 +112,10 @@ class PandaScene:
         scene.set_ambient_light([SCENE_AMBIENT] * 3)
         self._distractors: dict[str, object] = {}  # object id -> entity, built once, parked
         self._occluder = None
-        import_holding_interrupts("trimesh")  # before SAPIEN's URDF loader imports it
-        loader = scene.create_urdf_loader()
-        loader.fix_root_link = True
-        self._robot = loader.load(str(self.urdf_path))
+        with interrupts_held():  # SAPIEN's URDF loader imports trimesh as it loads
+            loader = scene.create_urdf_loader()
+            loader.fix_root_link = True
+            self._robot = loader.load(str(self.urdf_path))
         if not self.config.render_robot:
             for link in self._robot.get_links():
                 for component in link.entity.components:
