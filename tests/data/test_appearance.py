@@ -22,6 +22,14 @@ def test_each_change_does_what_it_says_and_the_image_stays_in_range():
         grey(), generator, only("tone", gamma_range=(0.45, 0.45), gain_range=(1, 1))
     )
     assert torch.allclose(brighter, torch.full_like(brighter, 0.5**0.45), atol=1e-6)
+    balanced = jitter_appearance(
+        grey(), generator, only("tone", gamma_range=(1, 1), gain_range=(1, 1),
+                                white_balance_range=(0.8, 1.2)),
+    )  # fmt: skip
+    channels = balanced.mean(dim=(1, 2))
+    assert torch.allclose(balanced, channels[:, None, None].expand_as(balanced), atol=1e-6)
+    assert ((channels >= 0.4 - 1e-6) & (channels <= 0.6 + 1e-6)).all()
+    assert channels.max() - channels.min() > 1e-3  # each channel its own gain
     shadowed = jitter_appearance(grey(), generator, only("shadow", shadow_range=(0.5, 0.5)))
     assert shadowed.min() < 0.5 * 0.5 + 0.02 and shadowed.max() > 0.48  # one side dark only
     checker = (torch.arange(32)[:, None] + torch.arange(32)[None]) % 2
@@ -54,6 +62,7 @@ def test_draws_repeat_with_the_seed_and_nothing_changes_at_zero_odds():
         ({"tone_probability": 1.5}, "tone_probability=1.5 must lie in [0, 1]"),
         ({"gamma_range": (0.0, 1.0)}, "must be 0 < low <= high"),
         ({"shadow_range": (0.5, 1.5)}, "must be <= 1"),
+        ({"white_balance_range": (-0.1, 1.1)}, "white_balance_range=(-0.1, 1.1) must be 0 < low"),
         ({"blur_sigma_px": -1.0}, "blur_sigma_px and noise_sigma >= 0"),
     ],
 )

@@ -1,8 +1,9 @@
 """Appearance randomisation of training images, for cameras unlike the renderer: another tone
-curve and exposure, soft cast shadows, lens blur and sensor noise, drawn afresh each time an
-image is read (the rendered bank stays as it is). SAPIEN's rasteriser writes its linear colour
-as it is, with hard shadows only where a light casts them; a camera, or a path tracer such as
-the Mitsuba world, encodes sRGB (a brighter tone curve), blurs and lets shadows fall softly."""
+curve, exposure and white balance, soft cast shadows, lens blur and sensor noise, drawn afresh
+each time an image is read (the rendered bank stays as it is). SAPIEN's rasteriser writes its
+linear colour as it is, with hard shadows only where a light casts them; a camera, or a path
+tracer such as the Mitsuba world, encodes sRGB (a brighter tone curve), blurs and lets shadows
+fall softly."""
 
 import math
 from dataclasses import dataclass
@@ -16,14 +17,17 @@ from torch.nn import functional as F
 class AppearanceJitter:
     """Each change is applied with its ``*_probability``: a tone curve ``x ** gamma`` with
     ``gamma`` drawn log-uniform in ``gamma_range`` (1 / 2.2 is about sRGB's encoding of a linear
-    image) and an exposure gain from ``gain_range``; a soft shadow, a random half-plane darkened
-    to ``shadow_range`` of its brightness behind an edge ``shadow_softness`` of the image's side
-    wide; a Gaussian blur of ``blur_sigma_px`` (upper end drawn uniform); Gaussian noise of
-    ``noise_sigma`` (upper end drawn uniform, in [0, 1] units)."""
+    image), an exposure gain from ``gain_range`` and a white balance, each channel's own gain
+    drawn from ``white_balance_range`` (``(1, 1)``: none, and nothing drawn); a soft shadow, a
+    random half-plane darkened to ``shadow_range`` of its brightness behind an edge
+    ``shadow_softness`` of the image's side wide; a Gaussian blur of ``blur_sigma_px`` (upper
+    end drawn uniform); Gaussian noise of ``noise_sigma`` (upper end drawn uniform, in [0, 1]
+    units)."""
 
     tone_probability: float = 0.7
     gamma_range: tuple[float, float] = (0.4, 1.1)
     gain_range: tuple[float, float] = (0.75, 1.3)
+    white_balance_range: tuple[float, float] = (1.0, 1.0)
     shadow_probability: float = 0.4
     shadow_range: tuple[float, float] = (0.35, 0.85)
     shadow_softness: float = 0.08
@@ -37,7 +41,7 @@ class AppearanceJitter:
             value = getattr(self, f"{key}_probability")
             if not 0 <= value <= 1:
                 raise ValueError(f"appearance.{key}_probability={value} must lie in [0, 1]")
-        for key in ("gamma_range", "gain_range", "shadow_range"):
+        for key in ("gamma_range", "gain_range", "white_balance_range", "shadow_range"):
             low, high = getattr(self, key)
             if not 0 < low <= high:
                 raise ValueError(f"appearance.{key}={getattr(self, key)} must be 0 < low <= high")
@@ -96,6 +100,10 @@ def jitter_appearance(
         gamma = math.exp(_uniform(generator, low, high))
         gain = _uniform(generator, *config.gain_range)
         image = (image.clamp(0, 1) ** gamma) * gain
+        low, high = config.white_balance_range
+        if (low, high) != (1.0, 1.0):
+            channel_gains = low + (high - low) * torch.rand(3, generator=generator)
+            image = image * channel_gains.to(image.dtype)[:, None, None]
     if draw(config.shadow_probability):
         image = _soft_shadow(image, generator, config)
     if draw(config.blur_probability) and config.blur_sigma_px > 0:
