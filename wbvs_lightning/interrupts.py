@@ -28,6 +28,7 @@ def interrupts_held() -> Iterator[None]:
         return
     held: list[int] = []
     previous = signal.signal(signal.SIGINT, lambda number, _frame: held.append(number))
+    previous = signal.default_int_handler if previous is None else previous  # set outside Python
     try:
         yield
     finally:
