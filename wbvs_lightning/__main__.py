@@ -2,10 +2,11 @@ import os
 import signal
 import sys
 
-from .interrupts import interrupted_import
+from .interrupts import interrupted_import, interrupts_held
 
 try:
-    from .cli import main
+    with interrupts_held():  # libraries that catch an ImportError would keep a half-loaded one
+        from .cli import main
 except (KeyboardInterrupt, ImportError) as error:  # Ctrl-C while the libraries load
     if not isinstance(error, KeyboardInterrupt) and not interrupted_import(error):
         raise

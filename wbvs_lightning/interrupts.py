@@ -22,7 +22,9 @@ def interrupts_held() -> Iterator[None]:
     For code that imports libraries whose optional imports catch every exception: trimesh's
     ``except BaseException`` would swallow the ``KeyboardInterrupt`` and leave the library
     it was loading (networkx) half-imported, so that a later import of it fails with an
-    unrelated ``AttributeError`` instead of the run exiting 130."""
+    unrelated ``AttributeError`` instead of the run exiting 130. Libraries that catch an
+    ``ImportError`` around an optional import do the same to a native module whose init the
+    Ctrl-C broke (its next import: pybind11's "type ... is already registered")."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
