@@ -4,6 +4,8 @@
 # on ycb6.json in SAPIEN, long.yaml + per_image.yaml: 10.3, 12.8 and 16.8 deg with every frame
 # blurred by 0, 0.7 and 1.4 px, results/servo/experiments/image_blur.py), and a path tracer's
 # filtered texture or a lens is softer than SAPIEN's raster.
+# Measured (seed 0, results/training/README.md): val median 16.2 deg, one-shot 13.1 in SAPIEN and
+# 18.2 in Mitsuba, worse in both than long.yaml + per_image.yaml alone (10.4 / 14.2).
 trainer:
   logger:
     init_args:
