@@ -11,11 +11,24 @@ on Mitsuba's images is a diagnostic only: no part of the project is fitted to th
 """
 
 import argparse
+from collections.abc import Callable
 
 import numpy as np
 
 import wbvs_lightning.estimator as estimator
 from wbvs_lightning.experiments import bench_estimate
+
+
+def estimate_with_images_changed(
+    change: Callable[[np.ndarray], np.ndarray], ckpt: str, world: str, out: str
+) -> None:
+    """``ycb6.json``'s one-shot errors (rolls 1) with every ``(B, H, W, 3)`` uint8 batch the
+    estimator reads passed through ``change`` first; written to ``out`` and summarised."""
+    as_read = estimator.batched_images
+    estimator.batched_images = lambda images: change(as_read(images))
+    errors = bench_estimate.first_step_errors(ckpt, ["ycb6.json"], [1], world=world)
+    errors.to_csv(out, index=False)
+    print(bench_estimate.summary(errors).to_string())
 
 
 def main() -> None:
@@ -26,13 +39,12 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     gain = np.broadcast_to(np.array([float(g) for g in args.gain.split(",")]), (3,))
-    as_read = estimator.batched_images
-    estimator.batched_images = lambda images: np.clip(
-        np.round(as_read(images) * gain), 0, 255
-    ).astype(np.uint8)
-    errors = bench_estimate.first_step_errors(args.ckpt, ["ycb6.json"], [1], world=args.world)
-    errors.to_csv(args.out, index=False)
-    print(bench_estimate.summary(errors).to_string())
+    estimate_with_images_changed(
+        lambda images: np.clip(np.round(images * gain), 0, 255).astype(np.uint8),
+        args.ckpt,
+        args.world,
+        args.out,
+    )
 
 
 if __name__ == "__main__":

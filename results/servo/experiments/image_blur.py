@@ -13,9 +13,7 @@ import argparse
 
 import cv2
 import numpy as np
-
-import wbvs_lightning.estimator as estimator
-from wbvs_lightning.experiments import bench_estimate
+from exposure_gain import estimate_with_images_changed
 
 
 def main() -> None:
@@ -25,13 +23,12 @@ def main() -> None:
     parser.add_argument("--world", default="sapien")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
-    as_read = estimator.batched_images
-    estimator.batched_images = lambda images: np.stack(
-        [cv2.GaussianBlur(image, (0, 0), args.sigma) for image in as_read(images)]
+    estimate_with_images_changed(
+        lambda images: np.stack([cv2.GaussianBlur(image, (0, 0), args.sigma) for image in images]),
+        args.ckpt,
+        args.world,
+        args.out,
     )
-    errors = bench_estimate.first_step_errors(args.ckpt, ["ycb6.json"], [1], world=args.world)
-    errors.to_csv(args.out, index=False)
-    print(bench_estimate.summary(errors).to_string())
 
 
 if __name__ == "__main__":
