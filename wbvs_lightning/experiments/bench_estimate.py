@@ -22,15 +22,17 @@ def first_step_errors(
     asset_root: str | None = None,
     world: str = "sapien",
     tracing: PathTracing = PathTracing(),
+    reduced_looks: bool = True,
 ) -> pd.DataFrame:
     """One row per episode and ``rolls`` value: ``file``, ``episode``, ``object``, ``rolls``,
     ``rotation_deg`` and ``translation_m`` of the commanded camera from the target camera
     (``nan`` where the stage cannot act: no depth on the object), the images rendered in
-    ``world`` (``sim.worlds``)."""
+    ``world`` (``sim.worlds``); the start image at the model's look size with
+    ``reduced_looks`` (as the loop's ``--loop.reduced_looks``), else at the camera's."""
     check_world(world)
     rows = []
     controllers = {r: make_controller("ours", checkpoint, rolls=r) for r in rolls}
-    look_size = next(iter(controllers.values())).look_size()  # one model: one look size
+    look_size = next(iter(controllers.values())).look_size() if reduced_looks else None
     for name in files:
         episodes, scene_config = load_episodes(resolve_episodes_path(name), None)
         K = scene_config.K.numpy()

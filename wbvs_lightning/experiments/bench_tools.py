@@ -166,6 +166,7 @@ def bench_estimate(
     out: Path | None = None,
     world: str = "sapien",
     mitsuba: PathTracing = PathTracing(),
+    reduced_looks: bool = True,
 ) -> None:
     """Print the learned stage's one-shot estimate error (its first coarse step in every
     episode) per object, for each number of rolled copies.
@@ -178,11 +179,13 @@ def bench_estimate(
         out: also write every episode's errors there as CSV.
         world: the renderer of the episodes' images (sapien or mitsuba, as servo --world).
         mitsuba: how the mitsuba world renders.
+        reduced_looks: the start image at the model's training render size, as the servo's
+            ``--loop.reduced_looks`` takes it (``--no_reduced_looks``: at the camera's size).
     """
     if not rolls or min(rolls) < 1:
         raise ValueError(f"--rolls={rolls} must list numbers of copies, each at least 1")
     errors = estimate_benchmark.first_step_errors(
-        ckpt, list(episodes), list(rolls), asset_root, world, mitsuba
+        ckpt, list(episodes), list(rolls), asset_root, world, mitsuba, reduced_looks
     )
     formats = {"median deg": "{:.1f}", "< 10 deg": "{:.2f}", "< 20 deg": "{:.2f}"}
     print(markdown_table(estimate_benchmark.summary(errors), formats, index=False))
