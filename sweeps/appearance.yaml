@@ -5,8 +5,8 @@
 # noise, each of a pair's two images its own, for cameras unlike SAPIEN's rasteriser. The bank
 # is centering.yaml's (the same renders); validation pairs stay as rendered.
 # With -c sweeps/long.yaml -c sweeps/per_image.yaml (seed 0, results/training/README.md): val
-# median 16.2 deg; one-shot 13.2 deg in SAPIEN and 14.4 in Mitsuba, 1.10x (per_image.yaml
-# without it 10.4 / 14.2, 1.36x): the camera-robust model of issue 40.
+# median 16.2 deg; one-shot 13.2 deg in SAPIEN and 14.4 in Mitsuba, 1.10x (seed 1: 13.0 / 13.7,
+# 1.06x; per_image.yaml without it 10.4 / 14.2, 1.36x): the camera-robust model of issue 40.
 trainer:
   logger:
     init_args:
