@@ -4,7 +4,6 @@ import pandas as pd
 import pytest
 
 from tests.servo.conftest import SCENE
-from tests.test_cli import fit
 from wbvs_lightning.cli import main
 from wbvs_lightning.experiments import bench_estimate
 from wbvs_lightning.servo.episodes import save_episodes
@@ -13,8 +12,9 @@ from wbvs_lightning.sim.kinematics import PandaKinematics
 from wbvs_lightning.sim.robot import RobotSceneConfig
 
 
-def test_bench_estimate_scores_every_first_step_for_each_number_of_rolls(tmp_path, assets, capsys):
-    checkpoint = fit(tmp_path / "fit") / "checkpoints" / "last.ckpt"
+def test_bench_estimate_scores_every_first_step_for_each_number_of_rolls(
+    tmp_path, assets, checkpoint, capsys
+):
     episodes = generate_episodes(
         ["003_cracker_box"], {"003_cracker_box": assets[0].center}, 2, SCENE, PandaKinematics()
     )
@@ -46,9 +46,8 @@ def test_bench_estimate_scores_every_first_step_for_each_number_of_rolls(tmp_pat
 
 
 def test_bench_estimate_takes_the_start_image_at_the_look_size_or_the_cameras(
-    tmp_path, assets, monkeypatch
+    tmp_path, assets, checkpoint, monkeypatch
 ):
-    checkpoint = fit(tmp_path / "fit") / "checkpoints" / "last.ckpt"
     scene = RobotSceneConfig(image_size=96)  # above the tiny model's renders
     episodes = generate_episodes(
         ["003_cracker_box"], {"003_cracker_box": assets[0].center}, 1, scene, PandaKinematics()
