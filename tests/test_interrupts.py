@@ -15,6 +15,15 @@ except BaseException:
 """
 
 
+@pytest.fixture(autouse=True)
+def ctrl_c_as_in_a_terminal():
+    """Python's own Ctrl-C handler, as a terminal's process has: one started as a background job
+    (``nohup ... &``) inherits Ctrl-C ignored, which ``interrupts_held`` rightly leaves so."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @pytest.fixture
 def swallowing_module(tmp_path, monkeypatch):
     name = f"swallowing_{tmp_path.name}"

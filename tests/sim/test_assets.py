@@ -82,6 +82,9 @@ CTRL_C_AS_TRIMESH_LOADS_NETWORKX = """
 import signal, sys
 from pathlib import Path
 
+# a process started with Ctrl-C ignored (a background job) keeps it ignored; a terminal's does not
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 class CtrlCAtNetworkxsShortestPaths:  # the moment of the CI failure
     def find_spec(self, name, path=None, target=None):
         if name == "networkx.algorithms.shortest_paths":
