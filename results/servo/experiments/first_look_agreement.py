@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 import torch
+from agree_start import viewing_angle_deg
 
 from wbvs_lightning.servo.controllers import make_controller
 from wbvs_lightning.servo.episodes import load_episodes, resolve_episodes_path
@@ -28,11 +29,6 @@ AGREE_DEG, NEAR_DEG = 20.0, 5.0
 def rotation_error_deg(T_world_a: np.ndarray, T_world_b: np.ndarray) -> float:
     a, b = (torch.from_numpy(np.asarray(T, np.float64))[None] for T in (T_world_a, T_world_b))
     return math.degrees(float(pose_errors(a, b)[0][0]))
-
-
-def viewing_angle_deg(T_world_a: np.ndarray, T_world_b: np.ndarray) -> float:
-    cosine = float(np.asarray(T_world_a)[:3, 2] @ np.asarray(T_world_b)[:3, 2])
-    return math.degrees(math.acos(min(max(cosine, -1.0), 1.0)))
 
 
 def main(checkpoint: str, files: list[str]) -> None:
