@@ -342,6 +342,10 @@ CASES = {
     "episodes with duplicate ids": (servo_oracle("{duplicate_ids}"), "used twice"),
     "episodes with an unknown scene key": (servo_oracle("{scene_key}"), "['zoom']"),
     "episodes with unreachable joints": (servo_oracle("{far_joints}"), "outside the joint limits"),
+    "episodes under the table clearance": (
+        [*servo_oracle("ycb6.json"), "--loop.table_clearance_m", "0.5"],
+        "above the table top, below the loop's table_clearance_m=0.5 m",
+    ),
     "a perturbation in a format 1 file": (servo_oracle("{perturbed_v1}"), "a perturbation needs"),
     "a light of no intensity": (
         servo_oracle("{bad_light}"),

@@ -17,13 +17,19 @@ from wbvs_lightning.servo.controllers import (
     apparent_size,
     make_controller,
 )
-from wbvs_lightning.servo.episodes import Episode, EpisodeError, load_episodes, save_episodes
+from wbvs_lightning.servo.episodes import (
+    Episode,
+    EpisodeError,
+    check_clearance,
+    load_episodes,
+    save_episodes,
+)
 from wbvs_lightning.servo.fine import FineStage, StageChain
 from wbvs_lightning.servo.loop import LoopConfig, reach, run_episode
 from wbvs_lightning.servo.making import generate_episodes
 from wbvs_lightning.servo.metrics import add_metric, cns_success, pcs, vitvs_success
 from wbvs_lightning.sim.assets import load_objects
-from wbvs_lightning.sim.kinematics import HOME_Q, PandaKinematics
+from wbvs_lightning.sim.kinematics import HOME_Q, PandaKinematics, lowest_hand_height
 from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
 
 SCENE = RobotSceneConfig(image_size=160)
@@ -408,6 +414,68 @@ def test_backoff_follows_the_geodesic_where_the_screw_motion_swings_out_of_reach
     # a goal reached straight away needs no back-off
     q, fraction = reach(arm, start, pose_at(0.5, turn_deg=30), start.reshape(-1), ladder, None)
     assert fraction == 1.0 and np.allclose(q.reshape(4, 4), pose_at(0.5, turn_deg=30))
+
+
+def looking_down_at(x: float, height_m: float) -> np.ndarray:
+    pose = np.diag([1.0, -1.0, -1.0, 1.0])  # the camera's z axis points down
+    pose[:3, 3] = [x, 0.0, height_m]
+    return pose
+
+
+def test_no_move_takes_the_hand_into_the_table():
+    arm, ladder = SlabWorkspace(), (1.0, 0.5, 0.25)
+    start = looking_down_at(0.0, 0.4)
+    goal = looking_down_at(0.0, -0.1)  # the camera 10 cm under the table top
+    assert reach(arm, start, goal, start.reshape(-1), ladder, None)[1] == 1.0  # no check
+    q, fraction = reach(arm, start, goal, start.reshape(-1), ladder, None, clearance_m=0.03)
+    # half way, the camera is at 15 cm and the fingertips 8.34 cm below it: clear
+    assert fraction == 0.5 and lowest_hand_height(arm.camera_pose(q)) >= 0.03
+    # with no clear fraction, the command raised until the fingertips are 3 cm above the table
+    q, fraction = reach(arm, start, goal, start.reshape(-1), (1.0,), None, clearance_m=0.03)
+    reached = arm.camera_pose(q)
+    assert reached[2, 3] == pytest.approx(0.03 + 0.1034 - 0.02, abs=1e-9)
+    assert np.allclose(reached[:3, :3], goal[:3, :3])
+    assert fraction == pytest.approx(1 - (reached[2, 3] + 0.1) / 0.5, abs=1e-9)
+    # a command beside the start and under the table: the hand only rises to the clearance
+    low = looking_down_at(0.0, 0.1)
+    q, fraction = reach(arm, low, goal, low.reshape(-1), (1.0,), 0.2, clearance_m=0.03)
+    assert fraction == 0.0 and lowest_hand_height(arm.camera_pose(q)) == pytest.approx(0.03)
+    with pytest.raises(ValueError, match="table_clearance_m"):
+        LoopConfig(table_clearance_m=-0.01)
+
+
+class Dive(Controller):
+    """Commands the camera 0.6 m straight down, through the table top."""
+
+    name = "dive"
+
+    def command(self, current, target):
+        pose = current.T_world_cam.astype(np.float64).copy()
+        pose[2, 3] -= 0.6
+        return Command(pose, "coarse", final=False)
+
+
+def test_the_loop_keeps_the_hand_above_the_table(kinematics, assets):
+    start = kinematics.camera_pose(np.array(HOME_Q))
+    episode = Episode(
+        0, "003_cracker_box", list(HOME_Q), list(HOME_Q), start.tolist(), start.tolist()
+    )
+    scene = PandaScene(assets[0], RobotSceneConfig(image_size=32))
+    result = run_episode(episode, assets[0], scene, kinematics, Dive(), LoopConfig(max_steps=3))
+    heights = lowest_hand_height(np.stack([view.T_world_cam for view in result.views[1:]]))
+    assert result.steps >= 1 and result.backoffs >= 1
+    assert heights.min() >= 0.03 - 2e-3  # IK's position tolerance
+    assert heights.min() < 0.2  # it did go down
+
+
+def test_an_episode_whose_target_is_under_the_clearance_is_refused():
+    low = looking_down_at(0.5, 0.12).tolist()  # the fingertips 3.66 cm above the table top
+    high = looking_down_at(0.5, 0.4).tolist()
+    episode = Episode(3, "003_cracker_box", list(HOME_Q), list(HOME_Q), high, low)
+    check_clearance([episode], None)
+    check_clearance([episode], 0.03)
+    with pytest.raises(EpisodeError, match=r"episode 3: T_world_cam_target .* 3\.7 cm"):
+        check_clearance([episode], 0.05)
 
 
 def test_a_move_with_no_reachable_fraction_goes_to_the_nearest_reachable_pose():

@@ -7,6 +7,7 @@ from wbvs_lightning.sim.kinematics import (
     PANDA_ENV_VAR,
     T_HAND_CAM,
     PandaKinematics,
+    lowest_hand_height,
     panda_urdf_path,
 )
 from wbvs_lightning.sim.robot import PandaScene, RobotSceneConfig
@@ -155,3 +156,19 @@ def test_batched_kinematics_match_the_single_ones_and_restarts_reach_far_poses(k
     assert kinematics.within_limits(torch.from_numpy(solutions)).all()
     local, local_reached = kinematics.solve_camera_local(targets, np.array(HOME_Q))
     assert local.shape == (6, 7) and local_reached.shape == (6,)
+
+
+def test_lowest_hand_height_of_known_poses_and_of_the_arm():
+    up = np.eye(4)  # the camera looks up (+z): the fingertips are above it, the camera lowest
+    up[2, 3] = 0.3
+    down = np.diag([1.0, -1.0, -1.0, 1.0])  # looks down: the fingertips 8.34 cm below it
+    down[2, 3] = 0.3
+    heights = lowest_hand_height(np.stack([up, down]))
+    assert heights.shape == (2,)
+    assert heights == pytest.approx([0.3, 0.3 + 0.02 - 0.1034], abs=1e-9)
+    # the same points as forward kinematics puts them, at the home joints
+    kinematics = PandaKinematics()
+    hand = kinematics.hand_pose(torch.tensor([HOME_Q]))[0].double().numpy()
+    tips = hand[:3, :3] @ np.array([[0, 0.04, 0.1034], [0, -0.04, 0.1034]]).T + hand[:3, 3:]
+    camera = kinematics.camera_pose(np.array(HOME_Q))
+    assert lowest_hand_height(camera) == pytest.approx(min(tips[2].min(), camera[2, 3]), abs=1e-5)

@@ -28,6 +28,7 @@ from ..servo.controllers import (
 from ..servo.episodes import (
     Episode,
     EpisodeError,
+    check_clearance,
     check_joints,
     first_per_object,
     load_episodes,
@@ -188,6 +189,7 @@ def run_benchmark(
         identity |= {"world": world, "tracing": asdict(tracing)}
     kinematics = PandaKinematics()
     check_joints(episodes, kinematics)
+    check_clearance(episodes, loop.table_clearance_m)
     with exclusive_lock(out / LOCK_FILE, f"the servo folder {out}"):
         check_identity(out, json.loads(json.dumps(identity)))  # tuples compared as JSON lists
         object_ids = sorted({e.object_id for e in episodes})

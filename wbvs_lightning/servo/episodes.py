@@ -159,6 +159,25 @@ def check_joints(episodes: list[Episode], kinematics, tolerance_m: float = 1e-3)
                 )
 
 
+def check_clearance(episodes: list[Episode], clearance_m: float | None) -> None:
+    """``EpisodeError`` naming the first episode whose start or target camera puts the hand less
+    than ``clearance_m`` above the table top (``sim.kinematics.lowest_hand_height``; the loop
+    reaches no such pose); ``None``: no check."""
+    if clearance_m is None:
+        return
+    from ..sim.kinematics import lowest_hand_height
+
+    for key in ("start", "target"):
+        heights = lowest_hand_height(np.array([getattr(e, f"T_world_cam_{key}") for e in episodes]))
+        for episode, height in zip(episodes, heights, strict=True):
+            if height < clearance_m:
+                raise EpisodeError(
+                    f"episode {episode.id}: T_world_cam_{key} puts the hand {100 * height:.1f} cm "
+                    f"above the table top, below the loop's table_clearance_m={clearance_m} m: "
+                    "move that camera up, or lower --loop.table_clearance_m"
+                )
+
+
 def resolve_episodes_path(path: str | Path) -> Path:
     """The episodes file as given, else the packaged file of that name; ``EpisodeError`` when
     neither exists."""

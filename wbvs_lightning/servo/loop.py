@@ -2,6 +2,7 @@
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -11,7 +12,7 @@ from ..geometry import transform_interpolate, transform_interpolate_geodesic, tr
 from ..masks import SUPPORT_TOLERANCE_M, MaskPredictor
 from ..recipe import View
 from ..sim.assets import ObjectAsset
-from ..sim.kinematics import PandaKinematics
+from ..sim.kinematics import PandaKinematics, lowest_hand_height
 from ..sim.robot import RobotSceneConfig
 from .api import Servo, ServoConfig, ServoStep
 from .controllers import Controller
@@ -28,7 +29,10 @@ class LoopConfig(ServoConfig):
     then the geodesic, from the current camera pose to the command); where none is, the arm
     moves to the reachable pose nearest the command if that closes at least ``min_progress``
     of the distance to it (``None``: the servo is asked for another move,
-    ``Servo.unreachable``, and without one the episode ends ``ik_failed``). A move back
+    ``Servo.unreachable``, and without one the episode ends ``ik_failed``). A pose that puts
+    the wrist camera or a fingertip less than ``table_clearance_m`` above the table top
+    (``sim.kinematics.lowest_hand_height``) is unreachable: the arm would hit the table, and a
+    camera inside it sees nothing (``None``: no such check). A move back
     (``return``) goes to the joints the last move started from. With ``reduced_looks``, a
     current image that only a learned coarse stage reads is taken at that stage's own
     resolution (``Servo.look_size``: its training renders' size) where that is below the
@@ -38,6 +42,7 @@ class LoopConfig(ServoConfig):
     max_steps: int = 30
     backoff: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
     min_progress: float | None = 0.2
+    table_clearance_m: float | None = 0.03
     reduced_looks: bool = True
 
     def __post_init__(self) -> None:
@@ -48,6 +53,10 @@ class LoopConfig(ServoConfig):
             raise ValueError(f"backoff={self.backoff} must be fractions in (0, 1]")
         if self.min_progress is not None and not 0 < self.min_progress <= 1:
             raise ValueError(f"min_progress={self.min_progress} must lie in (0, 1], or be None")
+        if self.table_clearance_m is not None and self.table_clearance_m < 0:
+            raise ValueError(
+                f"table_clearance_m={self.table_clearance_m} must be >= 0 m, or None (no check)"
+            )
 
 
 DEFAULT_LOOP = LoopConfig()
@@ -146,6 +155,7 @@ def reach(
     q: np.ndarray,
     backoff: tuple[float, ...],
     min_progress: float | None,
+    clearance_m: float | None = None,
 ) -> tuple[np.ndarray, float] | None:
     """Joint angles for the largest reachable fraction of ``backoff`` of the move from
     ``T_world_cam`` to ``T_world_desired``, and that fraction; ``None`` if none is reachable.
@@ -156,9 +166,51 @@ def reach(
     the largest from ``ESCALATED_RETRIES`` times as many restarts. With ``min_progress``, a
     move of which no fraction is reachable ends at the pose nearest the command that local IK
     reaches from ``q``, if that closes at least ``min_progress`` of the ``pose_distance`` to
-    the command (the fraction returned is the share closed)."""
+    the command (the fraction returned is the share closed). With ``clearance_m``, no pose
+    reached puts the hand lower than that above the table top (``lowest_hand_height``); where
+    none of the command's fractions clears it, the command raised straight up to it is tried
+    the same way, and the fraction returned is then the share of the ``pose_distance`` to the
+    command closed (below 1)."""
+    desired = np.asarray(T_world_desired, dtype=np.float64)
+    found = _reach(kinematics, T_world_cam, desired, q, backoff, min_progress, clearance_m)
+    if found is not None or clearance_m is None:
+        return found
+    raised = raised_to_clearance(desired, clearance_m)
+    if raised is desired:
+        return None
+    found = _reach(kinematics, T_world_cam, raised, q, backoff, min_progress, clearance_m)
+    if found is None:
+        return None
+    solution, _ = found
+    remaining = pose_distance(kinematics.camera_pose(solution), desired)
+    closed = 1 - remaining / max(pose_distance(T_world_cam, desired), 1e-12)
+    return solution, min(max(closed, 0.0), 1 - 1e-6)
+
+
+def raised_to_clearance(T_world_cam: np.ndarray, clearance_m: float) -> np.ndarray:
+    """``T_world_cam`` ``(4, 4)`` itself where its hand clears the table top by ``clearance_m``
+    (``lowest_hand_height``), else a copy moved straight up until it does."""
+    below = clearance_m - float(lowest_hand_height(T_world_cam))
+    if below <= 0:
+        return T_world_cam
+    raised = T_world_cam.copy()
+    raised[2, 3] += below
+    return raised
+
+
+def _reach(
+    kinematics: PandaKinematics,
+    T_world_cam: np.ndarray,
+    T_world_desired: np.ndarray,
+    q: np.ndarray,
+    backoff: tuple[float, ...],
+    min_progress: float | None,
+    clearance_m: float | None,
+) -> tuple[np.ndarray, float] | None:
+    """``reach`` to a command that clears the table (where ``clearance_m`` is given), each
+    pose tried along the way checked too."""
     start = torch.from_numpy(np.asarray(T_world_cam, dtype=np.float64))
-    goal = torch.from_numpy(np.asarray(T_world_desired, dtype=np.float64))
+    goal = torch.from_numpy(T_world_desired)
     paths = (transform_interpolate, transform_interpolate_geodesic)  # the same at fraction 1
 
     def pose_at(fraction: float, path) -> np.ndarray:
@@ -166,16 +218,25 @@ def reach(
             return goal.numpy()
         return path(start, goal, torch.tensor(fraction, dtype=torch.float64)).numpy()
 
+    def clear(poses: np.ndarray) -> np.ndarray:
+        if clearance_m is None:
+            return np.ones(poses.shape[:-2], dtype=bool)
+        return lowest_hand_height(poses) >= clearance_m - 1e-9
+
     largest = max(backoff)
-    solution, reached = kinematics.solve_camera_local(pose_at(largest, paths[0]), q)
-    if reached:
-        return solution, largest
+    full = pose_at(largest, paths[0])
+    if clear(full):
+        solution, reached = kinematics.solve_camera_local(full, q)
+        if reached:
+            return solution, largest
     candidates = [
         (fraction, path)
         for fraction in sorted(backoff, reverse=True)
         for path in paths
-        if fraction < 1 or path is paths[0]
+        if (fraction < 1 or path is paths[0]) and clear(pose_at(fraction, path))
     ]
+    if not candidates:
+        return _nearest(kinematics, T_world_cam, T_world_desired, q, min_progress, clear)
     fractions = [fraction for fraction, _ in candidates]
     poses = np.stack([pose_at(fraction, path) for fraction, path in candidates])
     solutions, reached = kinematics.solve_camera_restarting(poses, q)
@@ -185,10 +246,27 @@ def reach(
     if reached.any():
         index = int(np.argmax(reached))  # the largest fraction reached
         return solutions[index], fractions[index]
+    return _nearest(kinematics, T_world_cam, T_world_desired, q, min_progress, clear)
+
+
+def _nearest(
+    kinematics: PandaKinematics,
+    T_world_cam: np.ndarray,
+    T_world_desired: np.ndarray,
+    q: np.ndarray,
+    min_progress: float | None,
+    clear: Callable[[np.ndarray], np.ndarray],
+) -> tuple[np.ndarray, float] | None:
+    """``reach``'s last resort: the pose nearest the command that local IK reaches from ``q``
+    (and that is ``clear``), and the share of the distance it closes, if at least
+    ``min_progress``."""
     if min_progress is None:
         return None
     nearest, _ = kinematics.solve_camera_local(np.asarray(T_world_desired, np.float64), q)
-    remaining = pose_distance(kinematics.camera_pose(nearest), T_world_desired)
+    reached_pose = kinematics.camera_pose(nearest)
+    if not clear(reached_pose):
+        return None
+    remaining = pose_distance(reached_pose, T_world_desired)
     progress = 1 - remaining / max(pose_distance(T_world_cam, T_world_desired), 1e-12)
     return (nearest, progress) if progress >= min_progress else None
 
@@ -330,6 +408,7 @@ class EpisodeRun:
             self.q,
             self.config.backoff,
             self.config.min_progress,
+            self.config.table_clearance_m,
         )
         self.times.ik += time.perf_counter() - started
         return found

@@ -25,6 +25,17 @@ HOME_Q = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 # OpenCV wrist camera in the hand frame: looking along the hand's approach axis (+z), mounted
 # 6 cm beside the fingers
 T_HAND_CAM = rotation_translation_to_transform(torch.eye(3), torch.tensor([0.06, 0.0, 0.02]))
+# the hand's points that must stay clear of the table (hand frame, m): the wrist camera and the
+# tips of the two open fingers
+HAND_CLEARANCE_POINTS = np.array([[0.06, 0.0, 0.02], [0.0, 0.04, 0.1034], [0.0, -0.04, 0.1034]])
+
+
+def lowest_hand_height(T_base_cam: np.ndarray) -> np.ndarray:
+    """The height (m, base z; the table top at 0) of the lowest of ``HAND_CLEARANCE_POINTS``
+    with the wrist camera at ``T_base_cam`` ``(..., 4, 4)``: ``(...)``."""
+    T_base_hand = np.asarray(T_base_cam, np.float64) @ np.linalg.inv(T_HAND_CAM.double().numpy())
+    heights = T_base_hand[..., 2:3, :3] @ HAND_CLEARANCE_POINTS.T + T_base_hand[..., 2:3, 3:]
+    return heights[..., 0, :].min(-1)
 
 
 def panda_urdf_path(path: str | os.PathLike | None = None) -> Path:
