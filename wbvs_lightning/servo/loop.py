@@ -182,9 +182,17 @@ def reach(
     if found is None:
         return None
     solution, _ = found
-    remaining = pose_distance(kinematics.camera_pose(solution), desired)
-    closed = 1 - remaining / max(pose_distance(T_world_cam, desired), 1e-12)
+    closed = share_closed(T_world_cam, kinematics.camera_pose(solution), desired)
     return solution, min(max(closed, 0.0), 1 - 1e-6)
+
+
+def share_closed(
+    T_world_cam: np.ndarray, T_world_reached: np.ndarray, T_world_desired: np.ndarray
+) -> float:
+    """The share of the ``pose_distance`` from ``T_world_cam`` to ``T_world_desired`` that
+    ``T_world_reached`` closes (below 0 where it went away)."""
+    remaining = pose_distance(T_world_reached, T_world_desired)
+    return 1 - remaining / max(pose_distance(T_world_cam, T_world_desired), 1e-12)
 
 
 def raised_to_clearance(T_world_cam: np.ndarray, clearance_m: float) -> np.ndarray:
@@ -266,8 +274,7 @@ def _nearest(
     reached_pose = kinematics.camera_pose(nearest)
     if not clear(reached_pose):
         return None
-    remaining = pose_distance(reached_pose, T_world_desired)
-    progress = 1 - remaining / max(pose_distance(T_world_cam, T_world_desired), 1e-12)
+    progress = share_closed(T_world_cam, reached_pose, T_world_desired)
     return (nearest, progress) if progress >= min_progress else None
 
 
