@@ -32,7 +32,8 @@ class LoopConfig(ServoConfig):
     ``Servo.unreachable``, and without one the episode ends ``ik_failed``). A pose that puts
     the wrist camera or a fingertip less than ``table_clearance_m`` above the table top
     (``sim.kinematics.lowest_hand_height``) is unreachable: the arm would hit the table, and a
-    camera inside it sees nothing (``None``: no such check). A move back
+    camera inside it sees nothing; where no fraction of a move clears it, the move raised
+    straight up to it is tried (``reach``; ``None``: no such check). A move back
     (``return``) goes to the joints the last move started from. With ``reduced_looks``, a
     current image that only a learned coarse stage reads is taken at that stage's own
     resolution (``Servo.look_size``: its training renders' size) where that is below the
