@@ -33,6 +33,7 @@ import torch
 from ..geometry import geodesic_angle
 from ..perturbations import Perturbation, PerturbationError, check_perturbation
 from ..sim.assets import is_mesh_path
+from ..sim.kinematics import lowest_hand_height
 from ..sim.robot import RobotSceneConfig
 
 FORMAT_V1 = "wbvs-servo-episodes/1"
@@ -141,8 +142,6 @@ def check_joints(episodes: list[Episode], kinematics, tolerance_m: float = 1e-3)
     """``EpisodeError`` naming the first episode whose ``q_start`` / ``q_target`` lie outside
     the arm's joint limits or do not put the camera at the episode's pose (within
     ``tolerance_m`` for the position and 0.1 deg)."""
-    import torch
-
     for key in ("start", "target"):
         q = torch.tensor([getattr(e, f"q_{key}") for e in episodes], dtype=torch.float32)
         poses = torch.tensor([getattr(e, f"T_world_cam_{key}") for e in episodes])
@@ -165,8 +164,6 @@ def check_clearance(episodes: list[Episode], clearance_m: float | None) -> None:
     reaches no such pose); ``None``: no check."""
     if clearance_m is None:
         return
-    from ..sim.kinematics import lowest_hand_height
-
     for key in ("start", "target"):
         heights = lowest_hand_height(np.array([getattr(e, f"T_world_cam_{key}") for e in episodes]))
         for episode, height in zip(episodes, heights, strict=True):

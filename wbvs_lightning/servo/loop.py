@@ -242,12 +242,14 @@ def _reach(
         (fraction, path)
         for fraction in sorted(backoff, reverse=True)
         for path in paths
-        if (fraction < 1 or path is paths[0]) and clear(pose_at(fraction, path))
+        if fraction < 1 or path is paths[0]
     ]
-    if not candidates:
-        return _nearest(kinematics, T_world_cam, T_world_desired, q, min_progress, clear)
-    fractions = [fraction for fraction, _ in candidates]
     poses = np.stack([pose_at(fraction, path) for fraction, path in candidates])
+    cleared = clear(poses)
+    if not cleared.any():
+        return _nearest(kinematics, T_world_cam, T_world_desired, q, min_progress, clear)
+    fractions = [fraction for (fraction, _), kept in zip(candidates, cleared, strict=True) if kept]
+    poses = poses[cleared]
     solutions, reached = kinematics.solve_camera_restarting(poses, q)
     if not reached.any():
         retries = ESCALATED_RETRIES * kinematics.retries

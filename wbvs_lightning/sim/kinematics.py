@@ -24,16 +24,18 @@ ARM_JOINTS = 7
 HOME_Q = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 # OpenCV wrist camera in the hand frame: looking along the hand's approach axis (+z), mounted
 # 6 cm beside the fingers
-T_HAND_CAM = rotation_translation_to_transform(torch.eye(3), torch.tensor([0.06, 0.0, 0.02]))
+CAMERA_IN_HAND_M = (0.06, 0.0, 0.02)
+T_HAND_CAM = rotation_translation_to_transform(torch.eye(3), torch.tensor(CAMERA_IN_HAND_M))
+T_CAM_HAND = np.linalg.inv(T_HAND_CAM.double().numpy())
 # the hand's points that must stay clear of the table (hand frame, m): the wrist camera and the
 # tips of the two open fingers
-HAND_CLEARANCE_POINTS = np.array([[0.06, 0.0, 0.02], [0.0, 0.04, 0.1034], [0.0, -0.04, 0.1034]])
+HAND_CLEARANCE_POINTS = np.array([CAMERA_IN_HAND_M, [0.0, 0.04, 0.1034], [0.0, -0.04, 0.1034]])
 
 
 def lowest_hand_height(T_base_cam: np.ndarray) -> np.ndarray:
     """The height (m, base z; the table top at 0) of the lowest of ``HAND_CLEARANCE_POINTS``
     with the wrist camera at ``T_base_cam`` ``(..., 4, 4)``: ``(...)``."""
-    T_base_hand = np.asarray(T_base_cam, np.float64) @ np.linalg.inv(T_HAND_CAM.double().numpy())
+    T_base_hand = np.asarray(T_base_cam, np.float64) @ T_CAM_HAND
     heights = T_base_hand[..., 2:3, :3] @ HAND_CLEARANCE_POINTS.T + T_base_hand[..., 2:3, 3:]
     return heights[..., 0, :].min(-1)
 
@@ -211,7 +213,7 @@ class PandaKinematics:
         so that servo steps far below the tolerances are still taken; with ``groups_last``, the
         problems along the last batch axis (restarts of one pose) stop once one reaches the
         tolerances."""
-        goal = np.asarray(T_base_cam, dtype=np.float64) @ self._hand_cam_inverse
+        goal = np.asarray(T_base_cam, dtype=np.float64) @ T_CAM_HAND
         q = np.asarray(q_seed, dtype=np.float64)
         shape = np.broadcast_shapes(goal.shape[:-2], q.shape[:-1])
         goal = np.broadcast_to(goal, (*shape, 4, 4)).reshape(-1, 4, 4)
@@ -279,10 +281,6 @@ class PandaKinematics:
         return self.lower + (self.upper - self.lower) * torch.rand(
             count, ARM_JOINTS, generator=generator
         )
-
-    @property
-    def _hand_cam_inverse(self) -> np.ndarray:
-        return np.linalg.inv(T_HAND_CAM.double().numpy())
 
     def within_limits(self, q: torch.Tensor) -> torch.Tensor:
         """``(B,)`` whether each of the ``(B, 7)`` joint vectors is inside the limits."""
