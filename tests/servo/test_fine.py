@@ -1,4 +1,5 @@
-"""The fine stages' geometry: depth normals and the joint refinement of matches and depth."""
+"""The fine stages: depth normals, the joint refinement of matches and depth, the photometric
+cost, and the chain that polishes with it."""
 
 import math
 
@@ -8,7 +9,12 @@ import torch
 
 from wbvs_lightning.geometry import depth_to_surface_samples, twist_to_transform
 from wbvs_lightning.recipe import View
-from wbvs_lightning.servo.fine import FeatureStage, PhotometricStage, joint_alignment
+from wbvs_lightning.servo.fine import (
+    FeatureStage,
+    PhotometricStage,
+    PolishingChain,
+    joint_alignment,
+)
 
 SIZE = 128
 K = np.array([[220.0, 0, SIZE / 2], [0, 220.0, SIZE / 2], [0, 0, 1]])
@@ -83,3 +89,80 @@ def test_the_photometric_stage_forgets_its_prepared_target_with_k():
     assert stage.target_image(target) is first
     stage.set_intrinsics(K * np.array([[1.02], [1.02], [1.0]]))
     assert stage.target_image(target)["focal"] == pytest.approx(1.02 * first["focal"])
+
+
+def textured_view(shift_px: int = 0, gain: float = 1.0, seed: int = 0) -> View:
+    """A flat square of smooth random print 0.5 m away (``SIZE`` px), its print moved
+    ``shift_px`` to the right and its grey levels times ``gain``."""
+    import cv2
+
+    noise = np.random.default_rng(seed).uniform(0, 255, (SIZE, SIZE)).astype(np.float32)
+    print_ = cv2.GaussianBlur(noise, (0, 0), 2.0)
+    print_ = (print_ - print_.mean()) / print_.std() * 40 + 120
+    grey = np.clip(np.roll(print_, shift_px, axis=1) * gain, 0, 255).astype(np.uint8)
+    mask = np.zeros((SIZE, SIZE), bool)
+    mask[24:104, 24:104] = True
+    depth = np.where(mask, 0.5, 0).astype(np.float32)
+    return View(np.repeat(grey[..., None], 3, -1), mask, depth, np.eye(4, dtype=np.float32))
+
+
+def test_the_photometric_cost_is_motion_not_light_and_leaves_the_stage_as_it_was():
+    stage = PhotometricStage(K)
+    target = textured_view()
+    assert stage.cost(target, target) == pytest.approx(0.0, abs=1e-9)
+    assert stage.cost(textured_view(gain=0.7), target) < 0.01  # a dimmer light: alike
+    assert stage.cost(textured_view(shift_px=3), target) > 0.1  # the print moved
+    assert math.isinf(stage.last_cost) and stage.mu == stage.mu0  # no step was taken
+    far = textured_view()
+    far.mask[:] = False
+    far.mask[:8, :8] = True
+    assert stage.cost(far, target) is None  # the masks barely overlap
+
+
+class StubStage:
+    """A fine stage that answers a fixed pose, as settled and small as it is told."""
+
+    local, doubtful = False, False
+
+    def __init__(self, name: str, pose_x: float, settled: bool = True, small: bool = True):
+        self.name, self.settled, self.small = name, settled, small
+        self.pose = np.eye(4, dtype=np.float32)
+        self.pose[0, 3] = pose_x
+        self.costs: list[float] = []
+        self.resets = 0
+        self.answers: bool = True
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def set_intrinsics(self, K: np.ndarray) -> None:
+        pass
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        return self.pose if self.answers else None
+
+    def cost(self, current: View, target: View) -> float | None:
+        return self.costs[0] if self.costs and self.answers else None
+
+
+def test_the_photometric_stage_polishes_a_features_end_on_a_view_unlike_the_target():
+    target = textured_view()
+    unlike = textured_view(seed=1)  # another print: the image check disagrees
+    features, photometric = StubStage("features", 1.0), StubStage("photometric", 2.0)
+    chain = PolishingChain(features, photometric)
+    photometric.costs = [0.01]  # the target's light
+    assert chain.next_camera_pose(target, target)[0, 3] == 1.0  # the image agrees: it stops
+    assert chain.next_camera_pose(unlike, target)[0, 3] == 2.0 and chain.polishing
+    assert chain.acting is photometric and photometric.resets == 1
+    assert chain.next_camera_pose(target, target)[0, 3] == 2.0  # it polishes on while it can
+    photometric.answers = False
+    assert chain.next_camera_pose(unlike, target)[0, 3] == 1.0 and not chain.polishing
+    photometric.answers = True
+    photometric.costs = [0.3]  # a changed light: the photometric optimum is not the target
+    assert chain.next_camera_pose(unlike, target)[0, 3] == 1.0 and not chain.polishing
+    photometric.costs = [0.01]
+    features.small = False  # a move that is not the last one
+    assert chain.next_camera_pose(unlike, target)[0, 3] == 1.0 and not chain.polishing
+    chain.polishing = True
+    chain.reset()
+    assert not chain.polishing

@@ -14,7 +14,9 @@ keypoints sit on integer centres and are shifted once, in ``matching.sift_keypoi
   image gradients and depth, and each look takes one Levenberg-Marquardt step.
 - ``IBVSStage``: the paper's IBVS baseline, SIFT matches filtered by a RANSAC homography and
   ``v = -gain L^+ e`` at a constant depth.
-- ``StageChain``: stages tried in order (``features+photometric``).
+- ``StageChain``: stages tried in order; ``PolishingChain`` (``features+photometric``): the
+  features stage, the photometric stage where it cannot act, doubts itself, or would stop where
+  the image disagrees under the target's light.
 
 One module a job: ``base`` (the interface, the registry, ``TargetCache``), ``matching`` (SIFT),
 ``alignment`` (the joint pose refinement), one module a stage, and ``chain``. The depth and
@@ -23,7 +25,7 @@ camera geometry they share is ``geometry.depth``.
 
 from .alignment import joint_alignment
 from .base import FINE_STAGES, FineStage, TargetCache, fine_stage, move_in_camera, object_distance
-from .chain import StageChain, features_then_photometric
+from .chain import PolishingChain, StageChain, features_then_photometric
 from .features import FeatureStage
 from .ibvs import IBVSStage
 from .matching import SiftMatcher
@@ -35,6 +37,7 @@ __all__ = [
     "FineStage",
     "IBVSStage",
     "PhotometricStage",
+    "PolishingChain",
     "SiftMatcher",
     "StageChain",
     "TargetCache",

@@ -31,7 +31,10 @@ class FeatureStage(FineStage):
     target image lie within ``settle_px`` of each other (median, at 384 px; scaled with the
     image width). A small estimated move (under ``doubt_m`` and ``doubt_deg``) that the image
     contradicts is a wrong estimate (matches on a small or flat patch, depth off at edges):
-    the stage marks it ``doubtful``, so that the next stage of a chain refines from there."""
+    the stage marks it ``doubtful``, so that the next stage of a chain refines from there
+    (``small``: whether the last move was under those thresholds). SIFT keeps keypoints down to
+    ``contrast_threshold`` (OpenCV's, 0.04 by default): 0.01 finds several times the matches of
+    0.02 on a plain face (a mustard bottle from above: 58-98 inliers against 10-25)."""
 
     name = "features"
 
@@ -42,7 +45,7 @@ class FeatureStage(FineStage):
         min_inlier_share: float = 0.25,
         inlier_m: float = 0.005,
         ratio: float = 0.8,
-        contrast_threshold: float = 0.02,
+        contrast_threshold: float = 0.01,
         iterations: int = 256,
         seed: int = 0,
         settle_px: float = 1.0,
@@ -71,7 +74,7 @@ class FeatureStage(FineStage):
 
     def reset(self) -> None:
         self.pixel_offset = math.inf  # median inlier offset (px at 384) between the two images
-        self.settled = self.doubtful = False
+        self.settled = self.doubtful = self.small = False
 
     def set_intrinsics(self, K: np.ndarray) -> None:
         super().set_intrinsics(K)
@@ -154,13 +157,13 @@ class FeatureStage(FineStage):
         return (predicted - a).norm(dim=-1) < self.inlier_m
 
     def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
-        self.settled = self.doubtful = False
+        self.settled = self.doubtful = self.small = False
         T_cur_tar = self.relative_pose(current, target)
         if T_cur_tar is None:
             return None
-        small = (
+        self.small = (
             float(T_cur_tar[:3, 3].norm()) < self.doubt_m
             and math.degrees(float(rotation_angle(T_cur_tar[:3, :3]))) < self.doubt_deg
         )
-        self.doubtful = small and not self.settled  # the image says the camera is not there
+        self.doubtful = self.small and not self.settled  # the image says the camera is not there
         return move_in_camera(current, T_cur_tar)

@@ -102,7 +102,19 @@ class PhotometricStage(FineStage):
         L = points_to_interaction(x, y, 1.0 / image["depth"][rows])
         return -(gradient[:, :, None] * L).sum(1)
 
-    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+    def cost(self, current: View, target: View) -> float | None:
+        """The mean squared error of the two normalised images on this look's region and blur
+        (``None`` where the masks overlap too little), the stage's state unchanged: near 0 where
+        the object looks the same up to a gain and an offset, so that the images' brightness
+        differences are motion (as photometric servoing assumes), not light."""
+        linearised = self._linearised(current, target)
+        return None if linearised is None else linearised[0]
+
+    def _linearised(
+        self, current: View, target: View
+    ) -> tuple[float, float, np.ndarray, np.ndarray] | None:
+        """The cost, the blur (px), the interaction rows ``(N, 6)`` and the error ``(N,)`` on
+        the region of both masks (dilated), or ``None`` where they overlap too little."""
         import cv2
 
         now, goal = self._prepare(current), self.target_image(target)
@@ -125,7 +137,13 @@ class PhotometricStage(FineStage):
             self._interaction(now, x, y, rows) + self._interaction(goal, x, y, rows)
         )
         error = now["gray"][rows] - goal["gray"][rows]
-        cost = float(error @ error) / len(error)
+        return float(error @ error) / len(error), blur, interaction, error
+
+    def next_camera_pose(self, current: View, target: View) -> np.ndarray | None:
+        linearised = self._linearised(current, target)
+        if linearised is None:
+            return None
+        cost, blur, interaction, error = linearised
         self.settled = cost < self.last_cost and blur <= self.blur_px
         self.mu = self.mu * 0.5 if cost < self.last_cost else self.mu * 2.0
         self.last_cost = cost
