@@ -59,7 +59,7 @@ class PolishingChain(StageChain):
     photometric stage acts from that look on while it can, and its settled small move may end
     the episode. The matches of a small or plain object can leave its turn about the optical
     axis a degree off (a mustard bottle from above stopped 1.6 deg off, its image agreement
-    0.89), where every pixel of its region pins it (0.1 deg); under a changed light the
+    0.89), where every pixel of its region pins it; under a changed light the
     photometric optimum is biased (an end 0.02 deg off was walked 1.2 deg away), hence the
     cost gate."""
 
