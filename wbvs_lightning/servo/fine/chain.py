@@ -59,9 +59,8 @@ class PolishingChain(StageChain):
     photometric stage acts from that look on while it can, and its settled small move may end
     the episode. The matches of a small or plain object can leave its turn about the optical
     axis a degree off (a mustard bottle from above stopped 1.6 deg off, its image agreement
-    0.89), where every pixel of its region pins it; under a changed light the
-    photometric optimum is biased (an end 0.02 deg off was walked 1.2 deg away), hence the
-    cost gate."""
+    0.89), where every pixel of its region pins it; under a changed light the photometric
+    optimum is biased (an end 0.02 deg off was walked 1.2 deg away), hence the cost gate."""
 
     def __init__(
         self,

@@ -33,8 +33,8 @@ class FeatureStage(FineStage):
     contradicts is a wrong estimate (matches on a small or flat patch, depth off at edges):
     the stage marks it ``doubtful``, so that the next stage of a chain refines from there
     (``small``: whether the last move was under those thresholds). SIFT keeps keypoints down to
-    ``contrast_threshold`` (OpenCV's, 0.04 by default): 0.01 finds several times the matches of
-    0.02 on a plain face (a mustard bottle from above: 58-98 inliers against 10-25)."""
+    ``contrast_threshold`` (OpenCV's, 0.04 by default): on a plain face 0.01 keeps several times
+    the inliers of 0.02 (a mustard bottle from above, CNS episode 27: about 98 against 10-25)."""
 
     name = "features"
 
